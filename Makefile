@@ -1,0 +1,27 @@
+# The README's two commands. Each creates .venv if missing and installs everything.
+PY := .venv/bin/python
+STAMP := .venv/.installed
+
+.PHONY: test reproduce venv bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+reproduce: $(STAMP)
+	.venv/bin/uavsec reproduce --profile quick
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_update.py
+	$(PY) benchmarks/bench_env_step.py
+
+clean:
+	rm -rf .venv build *.egg-info

@@ -1,0 +1,86 @@
+"""The ``uavsec`` command: thin Click wrappers over the library's stage functions.
+
+Errors caused by input print one line and exit with code 2; ``--debug`` or
+``UAVSEC_DEBUG=1`` shows the traceback instead.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import click
+
+from uavsec.errors import UavsecError
+
+# command name -> module in uavsec.cli holding a click command called `command`
+COMMANDS = {
+    "config": "config_cmd",
+    "cluster": "cluster_cmd",
+    "train": "train_cmd",
+    "eval": "eval_cmd",
+    "export": "export_cmd",
+    "plot": "plot_cmd",
+    "reproduce": "reproduce_cmd",
+    "sweep": "sweep_cmd",
+}
+
+
+class LazyGroup(click.Group):
+    """Imports a subcommand's module only when it is used (keeps `uavsec --help` fast)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [name for name, mod in COMMANDS.items() if importlib.util.find_spec(f"uavsec.cli.{mod}")]
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS or not importlib.util.find_spec(f"uavsec.cli.{COMMANDS[name]}"):
+            return None
+        return importlib.import_module(f"uavsec.cli.{COMMANDS[name]}").command
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.option("--debug", is_flag=True, help="Show full tracebacks (also UAVSEC_DEBUG=1).")
+@click.version_option(package_name="uavsec")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
+    """uavsec: reproduce and extend "Multi-UAV Trajectory Design for Fair and Secure Communication".
+
+    Stages: cluster -> train -> eval -> plot. Typical use:
+
+    \b
+      uavsec config show                 # the paper's configuration, with units and provenance
+      uavsec cluster --out runs/layout   # K-means of the users, clusters.json + figure
+      uavsec train --scheme sctpd        # MADDPG (SCTPD) into runs/sctpd/
+      uavsec eval --bench all            # evaluate SCTPD, Ben1, Ben2 -> comparison table
+      uavsec plot fig10                  # figures into figures/
+      uavsec reproduce --profile quick   # everything above, resumable
+    """
+    if debug:
+        os.environ["UAVSEC_DEBUG"] = "1"
+
+
+def main() -> None:
+    """Console-script entry point with the one-line error contract."""
+    try:
+        cli.main(standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except UavsecError as exc:
+        if os.environ.get("UAVSEC_DEBUG"):
+            raise
+        for line in str(exc).splitlines() or [exc.__class__.__name__]:
+            click.echo(f"error: {line}", err=True)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

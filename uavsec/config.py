@@ -1,0 +1,360 @@
+"""The one typed configuration: scenario (Table II + model.md), rewards, training.
+
+Every field carries its unit, its provenance (``paper`` = Table II / Section IV,
+``assumption`` = fixed by ``shared/spec/model.md`` or by uavsec) and a one-line
+description. Configurations are data: TOML in (``tomllib``), TOML out
+(:func:`to_toml`), never code.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+SCHEMES = ("sctpd", "ben1", "ben2")
+
+
+def F(default: Any, unit: str, prov: str, doc: str) -> Any:
+    """A configuration field with unit, provenance and description."""
+    meta = {"unit": unit, "prov": prov, "doc": doc}
+    if isinstance(default, list):
+        return field(default_factory=lambda d=default: copy.deepcopy(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+PAPER_USERS = [
+    [60.0, 120.0], [100.0, 420.0], [150.0, 230.0], [40.0, 320.0], [190.0, 70.0],
+    [300.0, 110.0], [360.0, 420.0], [430.0, 260.0], [460.0, 70.0], [290.0, 200.0],
+]
+
+
+@dataclass
+class ScenarioConfig:
+    """Geometry, radio and energy parameters of the system model (Section II)."""
+
+    num_uavs: int = F(2, "-", "paper", "M, number of communication UAVs D1..DM")
+    num_users: int = F(10, "-", "paper", "K, number of ground users")
+    user_layout: str = F("explicit", "-", "assumption", "'explicit' (user_positions) or 'random' (seeded uniform in the area)")
+    user_positions: list = F(PAPER_USERS, "m", "assumption", "U1..UK horizontal positions (model.md sec. 2)")
+    layout_seed: int = F(0, "-", "assumption", "seed of the random user layout")
+    uav_layout: str = F("explicit", "-", "assumption", "'explicit' (uav_start/uav_end) or 'line' (evenly spaced on y=0, start = end)")
+    uav_start: list = F([[200.0, 0.0], [300.0, 0.0]], "m", "paper", "q_Dm^I, start of D1..DM")
+    uav_end: list = F([[200.0, 0.0], [300.0, 0.0]], "m", "paper", "q_Dm^F, end of D1..DM")
+    jammer_start: list = F([250.0, 250.0], "m", "paper", "q_J^I")
+    jammer_end: list = F([250.0, 250.0], "m", "paper", "q_J^F")
+    eve_start: list = F([0.0, 300.0], "m", "paper", "q_E^I, start of the eavesdropper's straight line")
+    eve_end: list = F([510.0, 300.0], "m", "paper", "q_E^F, end of the eavesdropper's straight line")
+    eve_speed: float = F(5.0, "m/s", "assumption", "v_E, eavesdropper speed (model.md sec. 2)")
+    area_size: float = F(510.0, "m", "assumption", "side of the square area; normalises positions and bounds random layouts")
+    altitude: float = F(70.0, "m", "paper", "H, common UAV altitude")
+    slot_s: float = F(1.0, "s", "paper", "delta_t, slot length")
+    max_slots: int = F(200, "slot", "assumption", "safety cap on an episode (energy ends it first)")
+    v_max: float = F(20.0, "m/s", "paper", "v_max (C6)")
+    a_min: float = F(-5.0, "m/s^2", "paper", "a_min (C7)")
+    a_max: float = F(5.0, "m/s^2", "paper", "a_max (C7)")
+    uav_max_power: float = F(1.0, "W", "paper", "P_u^max (C8)")
+    jammer_max_power: float = F(0.3, "W", "paper", "P_J^max (C9)")
+    min_distance: float = F(50.0, "m", "paper", "D, minimum UAV separation (C3)")
+    bandwidth_hz: float = F(1e6, "Hz", "paper", "B")
+    noise_dbm_per_hz: float = F(-170.0, "dBm/Hz", "assumption", "N0 (paper prints '-170 dB')")
+    beta0_db: float = F(-50.0, "dB", "paper", "beta_0, A2A gain at 1 m")
+    carrier_hz: float = F(2e9, "Hz", "assumption", "f_c (Al-Hourani dense-urban values are for 2 GHz)")
+    eta_a: float = F(12.08, "-", "paper", "eta_a (eqn:4)")
+    eta_b: float = F(0.11, "-", "paper", "eta_b (eqn:4)")
+    eta_los_db: float = F(1.6, "dB", "paper", "eta_LoS (eqn:4.5)")
+    eta_nlos_db: float = F(23.0, "dB", "paper", "eta_NLoS (eqn:4.5)")
+    k_f: float = F(0.95, "-", "paper", "k_f, target Jain index of the latch (eqn:4.17)")
+    r_max: float = F(150.0, "Mbit", "paper", "R_max, secrecy throughput threshold (eqn:4.18)")
+    k_gp: float = F(0.05, "1/Mbit", "assumption", "k_gp, attenuation of the fairness factor (eqn:4.18)")
+    e_max: float = F(13000.0, "J", "paper", "E_max, initial energy (eqn:4.15)")
+    e_0: float = F(500.0, "J", "assumption", "E_0, energy compensation of the return threshold (eqn:4.29)")
+    arrival_radius: float = F(20.0, "m", "assumption", "xi_ar = 1 within this distance of q^F (eqn:4.31)")
+    p_blade: float = F(79.86, "W", "paper", "P_B, blade profile power at hover (Zeng 2019)")
+    p_induced: float = F(88.63, "W", "paper", "P_I, induced power at hover (Zeng 2019)")
+    u_tip: float = F(120.0, "m/s", "paper", "U_tip, rotor tip speed (Zeng 2019)")
+    v0_hover: float = F(4.03, "m/s", "paper", "v_0, mean rotor induced velocity at hover (Zeng 2019)")
+    d0_drag: float = F(0.6, "-", "paper", "d_0, fuselage drag ratio (Zeng 2019)")
+    rho_air: float = F(1.225, "kg/m^3", "paper", "rho, air density (Zeng 2019)")
+    solidity: float = F(0.05, "-", "paper", "s, rotor solidity (Zeng 2019)")
+    rotor_area: float = F(0.503, "m^2", "paper", "A, rotor disc area (Zeng 2019)")
+
+
+@dataclass
+class RewardConfig:
+    """The kappa constants of eqn:4.27 - eqn:4.35."""
+
+    kappa_ec: float = F(1.0, "1/J", "assumption", "energy-consumption weight (eqn:4.27); Table II prints '1 s'")
+    kappa_rd1: float = F(10.0, "1/m", "assumption", "incremental return-distance weight (eqn:4.30)")
+    kappa_rd2: float = F(50.0, "-", "assumption", "return-distance reward (eqn:4.30)")
+    kappa_rd3: float = F(0.01, "1/m", "assumption", "slope of the return-distance reward (eqn:4.30)")
+    kappa_ar: float = F(500.0, "-", "assumption", "arrival reward (eqn:4.31); Table II prints '1 s'")
+    kappa_nar: float = F(-500.0, "-", "assumption", "no-arrival penalty (eqn:4.31); Table II prints '1 s'")
+    kappa_th: float = F(25.0, "1/Mbit", "paper", "FST weight with enough energy (eqn:4.32)")
+    kappa_nth: float = F(1.0, "1/Mbit", "paper", "FST weight while returning (eqn:4.32)")
+    kappa_a: float = F(-5.0, "-", "paper", "acceleration-violation penalty (conAcce)")
+    kappa_l: float = F(-10.0, "-", "paper", "distance-violation penalty (conDis)")
+    reward_scale: float = F(0.01, "-", "assumption", "global scale of every reward seen by the learner (metrics are unscaled)")
+
+
+@dataclass
+class TrainConfig:
+    """MADDPG hyper-parameters (Section IV, model.md sec. 10)."""
+
+    episodes: int = F(1000, "episode", "paper", "M_ep, training episodes (paper profile)")
+    hidden: list = F([256, 128, 64], "-", "paper", "hidden layers of actors and critics")
+    expand_dims: list = F([2, 2, 2], "-", "paper", "N_d, N_v, N_e of the dimension expansion")
+    lr_actor: float = F(1e-3, "-", "paper", "Adam learning rate of the actors")
+    lr_critic: float = F(1e-3, "-", "paper", "Adam learning rate of the critics")
+    gamma: float = F(0.9, "-", "paper", "discount factor")
+    buffer_size: int = F(40000, "transition", "paper", "replay buffer capacity")
+    batch_size: int = F(512, "transition", "paper", "minibatch M_b")
+    noise_sigma: float = F(0.1, "-", "paper", "Gaussian exploration std on the tanh outputs")
+    tau: float = F(0.01, "-", "assumption", "soft target update rate")
+    updates_per_step: int = F(1, "-", "paper", "updates of every agent per environment step")
+    checkpoint_every: int = F(10, "episode", "assumption", "checkpoint period")
+    threads: int = F(0, "-", "assumption", "torch intra-op threads (0 = all cores)")
+    device: str = F("cpu", "-", "assumption", "'cpu' or 'cuda'")
+
+
+@dataclass
+class Config:
+    """Resolved configuration of one run."""
+
+    scheme: str = F("sctpd", "-", "paper", "'sctpd', 'ben1' (no fairness) or 'ben2' (no jammer)")
+    seed: int = F(0, "-", "assumption", "seed of clustering, networks, exploration and replay")
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    @property
+    def has_jammer(self) -> bool:
+        return self.scheme != "ben2"
+
+    @property
+    def fair_scheduling(self) -> bool:
+        return self.scheme != "ben1"
+
+
+SECTIONS = {"scenario": ScenarioConfig, "rewards": RewardConfig, "train": TrainConfig}
+
+
+# ---------------------------------------------------------------- loading
+
+def _suggest(name: str, options: list[str]) -> str:
+    close = difflib.get_close_matches(name, options, n=1, cutoff=0.5)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _coerce(where: str, typ: Any, value: Any, current: Any) -> Any:
+    """Check and convert one value to the field's type; ``current`` shapes lists."""
+    if typ is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where}: expected true or false, got {value!r}")
+    if typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if typ is list:
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return _coerce_list(where, value, current)
+    raise ConfigError(f"{where}: unsupported type")  # pragma: no cover
+
+
+def _coerce_list(where: str, value: list, current: list) -> list:
+    """Lists take the shape of the default: numbers, or lists of number pairs."""
+    nested = bool(current) and isinstance(current[0], list)
+    ints = bool(current) and all(isinstance(x, int) for x in current) and not nested
+    out = []
+    for i, item in enumerate(value):
+        if nested or isinstance(item, list):
+            if not isinstance(item, list) or len(item) != 2:
+                raise ConfigError(f"{where}[{i}]: expected an [x, y] pair, got {item!r}")
+            out.append([_coerce(f"{where}[{i}]", float, v, None) for v in item])
+        else:
+            out.append(_coerce(f"{where}[{i}]", int if ints else float, item, None))
+    return out
+
+
+def _apply_section(obj: Any, data: dict, prefix: str) -> None:
+    hints = typing.get_type_hints(type(obj))
+    names = [f.name for f in fields(obj)]
+    for key, value in data.items():
+        where = f"{prefix}{key}"
+        if key not in names:
+            raise ConfigError(f"{where}: unknown key{_suggest(key, names)}")
+        typ = hints[key]
+        if dataclasses.is_dataclass(typ):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: expected a [{key}] table")
+            _apply_section(getattr(obj, key), value, f"{where}.")
+        else:
+            setattr(obj, key, _coerce(where, typ, value, getattr(obj, key)))
+
+
+def parse_set(expr: str) -> tuple[list[str], Any]:
+    """Parse one ``--set section.key=value`` override; the value is read as TOML."""
+    if "=" not in expr:
+        raise ConfigError(f"--set {expr!r}: expected KEY=VALUE, e.g. scenario.num_users=20")
+    key, raw = expr.split("=", 1)
+    key = key.strip()
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.split("."), value
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Defaults, then the TOML file ``path``, then each ``--set`` override; validated."""
+    cfg = Config()
+    if path is not None:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: config file not found") from None
+        except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{path}: cannot read config file ({exc.__class__.__name__})") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+        try:
+            _apply_section(cfg, data, "")
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+    for expr in overrides:
+        keys, value = parse_set(expr)
+        nested: Any = value
+        for k in reversed(keys):
+            nested = {k: nested}
+        try:
+            _apply_section(cfg, nested, "")
+        except ConfigError as exc:
+            raise ConfigError(f"--set {expr}: {exc}") from None
+    validate(cfg)
+    return cfg
+
+
+def config_from_dict(data: dict) -> Config:
+    """A validated configuration from a parsed TOML table."""
+    cfg = Config()
+    _apply_section(cfg, data, "")
+    validate(cfg)
+    return cfg
+
+
+# ---------------------------------------------------------------- validation
+
+def validate(cfg: Config) -> None:
+    """Raise ConfigError with one line per physically impossible or inconsistent value."""
+    s, t, problems = cfg.scenario, cfg.train, []
+
+    def need(ok: bool, msg: str) -> None:
+        if not ok:
+            problems.append(msg)
+
+    need(cfg.scheme in SCHEMES, f"scheme: must be one of {', '.join(SCHEMES)}, got {cfg.scheme!r}")
+    need(s.num_uavs >= 1, f"scenario.num_uavs: must be >= 1, got {s.num_uavs}")
+    need(s.num_users >= s.num_uavs, f"scenario.num_users: K={s.num_users} must be >= M={s.num_uavs} (one cluster per UAV)")
+    need(s.user_layout in ("explicit", "random"), f"scenario.user_layout: 'explicit' or 'random', got {s.user_layout!r}")
+    need(s.uav_layout in ("explicit", "line"), f"scenario.uav_layout: 'explicit' or 'line', got {s.uav_layout!r}")
+    if s.user_layout == "explicit":
+        need(len(s.user_positions) == s.num_users,
+             f"scenario.user_positions: {len(s.user_positions)} positions given for num_users={s.num_users} "
+             "(give one [x, y] per user, or set user_layout = 'random')")
+    if s.uav_layout == "explicit":
+        for name in ("uav_start", "uav_end"):
+            need(len(getattr(s, name)) == s.num_uavs,
+                 f"scenario.{name}: {len(getattr(s, name))} positions given for num_uavs={s.num_uavs} "
+                 "(give one [x, y] per UAV, or set uav_layout = 'line')")
+    for name in ("jammer_start", "jammer_end", "eve_start", "eve_end"):
+        need(len(getattr(s, name)) == 2, f"scenario.{name}: expected [x, y], got {getattr(s, name)}")
+    for name in ("v_max", "altitude", "slot_s", "area_size", "bandwidth_hz", "carrier_hz", "e_max",
+                 "u_tip", "v0_hover", "rho_air", "rotor_area", "r_max", "k_gp"):
+        need(getattr(s, name) > 0, f"scenario.{name}: must be > 0, got {getattr(s, name)}")
+    for name in ("uav_max_power", "jammer_max_power", "eve_speed", "min_distance", "e_0", "arrival_radius",
+                 "p_blade", "p_induced", "d0_drag", "solidity"):
+        need(getattr(s, name) >= 0, f"scenario.{name}: must be >= 0, got {getattr(s, name)}")
+    need(s.a_min < s.a_max, f"scenario.a_min: must be below a_max, got a_min={s.a_min} >= a_max={s.a_max}")
+    need(s.a_min <= 0 <= s.a_max, f"scenario.a_min/a_max: the range [{s.a_min}, {s.a_max}] must contain 0")
+    need(0 < s.k_f <= 1, f"scenario.k_f: must be in (0, 1], got {s.k_f}")
+    need(s.max_slots >= 1, f"scenario.max_slots: must be >= 1, got {s.max_slots}")
+    need(cfg.rewards.reward_scale > 0, f"rewards.reward_scale: must be > 0, got {cfg.rewards.reward_scale}")
+    need(t.episodes >= 1, f"train.episodes: must be >= 1, got {t.episodes}")
+    need(t.batch_size >= 1, f"train.batch_size: must be >= 1, got {t.batch_size}")
+    need(t.buffer_size >= t.batch_size, f"train.buffer_size: must be >= batch_size ({t.batch_size}), got {t.buffer_size}")
+    need(0 <= t.gamma < 1, f"train.gamma: must be in [0, 1), got {t.gamma}")
+    need(0 < t.tau <= 1, f"train.tau: must be in (0, 1], got {t.tau}")
+    need(t.lr_actor > 0 and t.lr_critic > 0, "train.lr_actor/lr_critic: must be > 0")
+    need(t.noise_sigma >= 0, f"train.noise_sigma: must be >= 0, got {t.noise_sigma}")
+    need(len(t.hidden) >= 1 and all(h >= 1 for h in t.hidden), f"train.hidden: positive layer sizes, got {t.hidden}")
+    need(len(t.expand_dims) == 3 and all(d >= 1 for d in t.expand_dims),
+         f"train.expand_dims: three positive sizes [N_d, N_v, N_e], got {t.expand_dims}")
+    need(t.updates_per_step >= 0, f"train.updates_per_step: must be >= 0, got {t.updates_per_step}")
+    need(t.checkpoint_every >= 1, f"train.checkpoint_every: must be >= 1, got {t.checkpoint_every}")
+    need(t.threads >= 0, f"train.threads: must be >= 0, got {t.threads}")
+    need(t.device in ("cpu", "cuda") or t.device.startswith("cuda:"), f"train.device: 'cpu' or 'cuda', got {t.device!r}")
+    if problems:
+        raise ConfigError("\n".join(problems))
+
+
+# ---------------------------------------------------------------- TOML out
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(v)  # pragma: no cover
+
+
+def _section_lines(obj: Any) -> list[str]:
+    lines = []
+    for f in fields(obj):
+        if dataclasses.is_dataclass(getattr(obj, f.name)):
+            continue
+        m = f.metadata
+        lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # [{m['unit']}] {m['prov']}: {m['doc']}")
+    return lines
+
+
+def to_toml(cfg: Config) -> str:
+    """The configuration as valid TOML, each value commented with unit and provenance."""
+    out = ["# uavsec configuration. [unit] provenance: description", *_section_lines(cfg)]
+    for name in SECTIONS:
+        out += ["", f"[{name}]", *_section_lines(getattr(cfg, name))]
+    return "\n".join(out) + "\n"
+
+
+def to_dict(cfg: Config) -> dict:
+    """Plain nested dict (for JSON and hashing)."""
+    return dataclasses.asdict(cfg)

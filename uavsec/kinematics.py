@@ -1,0 +1,41 @@
+"""UAV kinematics (eqn:1, eqn:2 with C5-C7, model.md sec. 3) and E's straight line."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def kinematic_step(pos: np.ndarray, speed: np.ndarray, v_cmd: np.ndarray, heading: np.ndarray,
+                   slot_s: float, a_min: float, a_max: float, v_max: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One slot of eqn:1 / eqn:2 for every UAV.
+
+    The wanted acceleration (v_cmd - v) / delta_t is clipped to [a_min, a_max]
+    (C7); the attempt is flagged as a violation. Returns (new_pos (A, 2),
+    new_speed (A,), accel_violation (A,) bool).
+    """
+    wanted = (v_cmd - speed) / slot_s
+    violation = (wanted < a_min) | (wanted > a_max)
+    accel = np.clip(wanted, a_min, a_max)
+    travel = speed * slot_s + 0.5 * accel * slot_s * slot_s
+    new_pos = pos + travel[:, None] * np.stack((np.cos(heading), np.sin(heading)), axis=-1)
+    new_speed = np.clip(speed + accel * slot_s, 0.0, v_max)
+    return new_pos, new_speed, violation
+
+
+def eavesdropper_position(start: np.ndarray, end: np.ndarray, speed: float, t_s: float | np.ndarray) -> np.ndarray:
+    """Q_E at time t: straight line from q_E^I towards q_E^F, hovering at q_E^F once there (model.md sec. 2)."""
+    delta = end - start
+    length = float(np.hypot(*delta))
+    if length == 0.0:
+        return np.broadcast_to(start, np.shape(t_s) + (2,)).copy()
+    travelled = np.minimum(speed * np.asarray(t_s, dtype=float), length)
+    return start + travelled[..., None] * (delta / length) if np.ndim(t_s) else start + travelled * delta / length
+
+
+def separation_violations(points: np.ndarray, active: np.ndarray, min_distance: float) -> np.ndarray:
+    """xi_L of C3 (eqn:3): whether each active point is closer than D to another active point."""
+    diff = points[:, None, :] - points[None, :, :]
+    dist2 = (diff * diff).sum(-1)
+    close = (dist2 < min_distance * min_distance) & active[:, None] & active[None, :]
+    np.fill_diagonal(close, False)
+    return close.any(axis=1)

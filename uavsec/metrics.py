@@ -1,0 +1,96 @@
+"""Episode metrics of model.md sec. 11 (Figs. 3-6, 10c) and the evaluation summary.
+
+The column names here are the contract of ``metrics.csv``, ``summary.json`` and
+the figures.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from .env import SecureUavEnv, SlotRecord
+
+Policy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+PER_AGENT = ("actor_loss", "critic_loss", "accel_violation", "distance_violation", "arrived", "energy_left")
+EPISODE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
+                   "total_secrecy_mbit", "avg_speed")
+
+
+def metric_columns(agents: list[str]) -> list[str]:
+    """Column order of metrics.csv for these agents."""
+    return list(EPISODE_COLUMNS) + [f"{p}_{a}" for a in agents for p in PER_AGENT]
+
+
+def run_episode(env: SecureUavEnv, policy: Policy, on_slot: Callable[[SlotRecord], None] | None = None,
+                max_slots: int | None = None) -> list[SlotRecord]:
+    """Reset ``env`` and fly ``policy`` (obs -> speed, heading, power) until every UAV has finished."""
+    obs = env.reset()
+    records = []
+    while not env.episode_over and (max_slots is None or env.slot < max_slots):
+        obs, rec = env.step(*policy(obs))
+        records.append(rec)
+        if on_slot is not None:
+            on_slot(rec)
+    return records
+
+
+def episode_metrics(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, float]:
+    """Per-episode metrics (model.md sec. 11), without the learner's losses.
+
+    - avg_cum_reward = (1/(M+1)) sum_n (r_J + sum_m r_m) (1/M in Ben2: no J)
+    - avg_cum_secrecy_mbit = (1/M) sum_m R_m^cum[N] (eqn:4.13)
+    - avg_fairness = (1/(MN)) sum_m sum_n f_m[n] (eqn avefairnessindex)
+    - fst_mbit = R^sum (eqn:4.21); total_secrecy_mbit = sum of scheduled secrecy throughput
+    - avg_speed over every UAV's flying slots; violations as fractions of its flying slots
+    """
+    m = env.num_d
+    n = len(records)
+    out: dict[str, float] = {"slots": n}
+    if n == 0:
+        return out | {k: 0.0 for k in EPISODE_COLUMNS[2:]}
+    reward = np.stack([r.reward for r in records])          # (N, A)
+    acting = np.stack([r.acting for r in records])          # (N, A)
+    speed = np.stack([r.speed for r in records])
+    jain = np.stack([r.jain for r in records])              # (N, M)
+    last = records[-1]
+    out["avg_cum_reward"] = float(reward.sum() / env.num_agents)
+    out["avg_cum_secrecy_mbit"] = float(last.user_rcum.sum() / m)
+    out["avg_fairness"] = float(jain.mean())
+    out["fst_mbit"] = float(sum(r.fst for r in records))
+    out["total_secrecy_mbit"] = float(sum(r.secrecy_throughput for r in records))
+    flying = np.maximum(acting.sum(0), 1)
+    out["avg_speed"] = float((speed * acting).sum() / acting.sum()) if acting.any() else 0.0
+    accel = np.stack([r.accel_violation for r in records]).sum(0) / flying
+    dist = np.stack([r.distance_violation for r in records]).sum(0) / flying
+    finished = np.stack([r.finished for r in records])
+    arrived_now = np.stack([r.arrived for r in records])
+    arrived = (finished & arrived_now).any(0)
+    for i, a in enumerate(env.agents):
+        out[f"accel_violation_{a}"] = float(accel[i])
+        out[f"distance_violation_{a}"] = float(dist[i])
+        out[f"arrived_{a}"] = float(arrived[i])
+        out[f"energy_left_{a}"] = float(last.energy[i])
+    return out
+
+
+def episode_summary(env: SecureUavEnv, records: list[SlotRecord]) -> dict:
+    """summary.json of an evaluation: FST, total secrecy throughput, fairness, energy, arrival, violations."""
+    met = episode_metrics(env, records)
+    last = records[-1] if records else None
+    return {
+        "scheme": env.cfg.scheme,
+        "slots": met["slots"],
+        "fst_mbit": met["fst_mbit"],
+        "total_secrecy_mbit": met["total_secrecy_mbit"],
+        "avg_fairness": met["avg_fairness"],
+        "final_fairness": {f"D{m + 1}": float(last.jain[m]) if last else 0.0 for m in range(env.num_d)},
+        "user_cum_secrecy_mbit": {f"U{k + 1}": float(last.user_rcum[k]) if last else 0.0
+                                  for k in range(env.num_users)},
+        "avg_speed": met["avg_speed"],
+        "uavs": {a: {"energy_left_j": met[f"energy_left_{a}"], "arrived": bool(met[f"arrived_{a}"]),
+                     "accel_violation": met[f"accel_violation_{a}"],
+                     "distance_violation": met[f"distance_violation_{a}"]} for a in env.agents},
+        "avg_cum_reward": met["avg_cum_reward"],
+    }
