@@ -1,0 +1,115 @@
+"""Evaluation of trained runs and the benchmark comparison of SCTPD, Ben1 and Ben2.
+
+A trained run is evaluated deterministically (no exploration noise) into
+``RUN/eval/episode.mcap`` + ``summary.json``, the same files as a scripted-plan
+evaluation, so ``uavsec export`` and the figures read both.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .atomic import write_text_atomic
+from .config import SCHEMES
+from .env import SecureUavEnv
+from .errors import InputFileError
+from .evaluate import evaluate_policy
+from .metrics import Policy
+from .train import RunFiles, default_run_dir, load_run_config, load_run_scenario, make_learner
+
+BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
+
+
+def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Policy:
+    """The run's actors as a deterministic policy obs -> (speed, heading, power)."""
+    files = RunFiles(Path(run_dir))
+    if not files.policy.exists():
+        raise InputFileError(f"{files.policy}: missing; the run has not finished "
+                             f"(continue it with `uavsec train --resume --out {files.root} --scheme {env.cfg.scheme}`)")
+    agent, _ = make_learner(env.cfg, env)
+    try:
+        state = torch.load(files.policy, map_location="cpu", weights_only=True)
+        agent.load_policy_state(state)
+    except Exception as exc:  # truncated file, crafted pickle, wrong shapes
+        reason = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:160]
+        raise InputFileError(f"{files.policy}: cannot load the trained policy ({reason})") from None
+
+    def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return env.commands_from_actions(agent.act(obs, explore=False))
+
+    return policy
+
+
+def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, scheme: str | None = None,
+                 force: bool = False) -> dict:
+    """Evaluate a trained run into ``out_dir`` (default RUN/eval); returns the summary."""
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    if scheme is not None and cfg.scheme != scheme:
+        raise InputFileError(f"{run_dir}: is a {cfg.scheme} run, not {scheme}")
+    scenario = load_run_scenario(run_dir, cfg)
+    env = SecureUavEnv(cfg, scenario)
+    policy = learned_policy(run_dir, env)
+    return evaluate_policy(cfg, scenario, policy, Path(out_dir) if out_dir else run_dir / "eval", force=force)
+
+
+def bench_row(scheme: str, summary: dict) -> dict:
+    """One comparison row: FST, secrecy throughput, fairness, and per UAV energy left, arrival, violations."""
+    row = {"scheme": scheme} | {k: summary[k] for k in BENCH_COLUMNS[1:]}
+    for name, u in summary["uavs"].items():
+        row[f"energy_left_{name}"] = u["energy_left_j"]
+        row[f"arrived_{name}"] = int(u["arrived"])
+        row[f"accel_violation_{name}"] = u["accel_violation"]
+        row[f"distance_violation_{name}"] = u["distance_violation"]
+    return row
+
+
+def bench_tables(rows: list[dict]) -> tuple[str, str]:
+    """The comparison as CSV text and as a Markdown table (union of columns; '-' where a scheme lacks one)."""
+    columns: list[str] = []
+    for r in rows:
+        columns += [c for c in r if c not in columns]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, restval="", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+
+    def fmt(v: object) -> str:
+        return f"{v:.3f}" if isinstance(v, float) else ("-" if v == "" else str(v))
+
+    md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    md += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return buf.getvalue(), "\n".join(md) + "\n"
+
+
+def eval_is_current(run_dir: str | Path) -> bool:
+    """Whether RUN/eval holds a complete evaluation of the run's current policy."""
+    files = RunFiles(Path(run_dir))
+    summary, mcap = files.root / "eval" / "summary.json", files.root / "eval" / "episode.mcap"
+    return (summary.exists() and mcap.exists() and files.policy.exists()
+            and summary.stat().st_mtime >= files.policy.stat().st_mtime)
+
+
+def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False) -> Path:
+    """Evaluate the three schemes' runs and write ``bench.csv`` and ``bench.md`` into ``out_dir``."""
+    runs_dir = Path(runs_dir)
+    rows = []
+    for scheme in SCHEMES:
+        run = default_run_dir(scheme, runs_dir)
+        if not (run / "config.toml").exists():
+            raise InputFileError(f"no {scheme} run under {runs_dir}/: run `uavsec train --scheme {scheme}`")
+        if force or not eval_is_current(run):
+            summary = evaluate_run(run, scheme=scheme, force=True)
+        else:
+            summary = json.loads((run / "eval" / "summary.json").read_text())
+        rows.append(bench_row(scheme, summary))
+    out = Path(out_dir) if out_dir else runs_dir
+    text_csv, text_md = bench_tables(rows)
+    write_text_atomic(out / "bench.csv", text_csv)
+    write_text_atomic(out / "bench.md", text_md)
+    return out

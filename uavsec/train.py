@@ -1,0 +1,269 @@
+"""Training stage: MADDPG (SCTPD, Ben1, Ben2) on the environment, resumable bit-for-bit.
+
+A run directory holds ``config.toml`` (resolved configuration), ``clusters.json``,
+``metrics.csv`` (one row per episode, :func:`uavsec.metrics.metric_columns`),
+``checkpoint.pt`` (everything needed to continue: networks, targets, optimisers,
+replay buffer, RNG states, episode counter, metrics so far) and, at the end,
+``policy.pt`` (actors only, what evaluation loads).
+
+Checkpoints are taken at episode boundaries, so a resumed run replays exactly
+the episodes after the last checkpoint and ends with the same metrics and
+weights as an uninterrupted one (same seed, same machine, same thread count).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import signal
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from . import __version__
+from .atomic import atomic_path, write_text_atomic
+from .clustering import load_clustering, save_clustering
+from .config import Config, config_from_dict, to_toml
+from .env import SecureUavEnv
+from .errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
+from .learner import MADDPG, ReplayBuffer
+from .metrics import episode_metrics, metric_columns
+from .scenario import Scenario, build_scenario
+
+CHECKPOINT_VERSION = 1
+PROFILES: dict[str, dict[str, Any]] = {
+    # a few minutes for all three schemes together on a 2-core laptop
+    "quick": {"episodes": 60},
+    # the paper's 1000 episodes (convergence reported around 700)
+    "paper": {"episodes": 1000},
+}
+
+
+def apply_profile(cfg: Config, profile: str | None) -> Config:
+    """Set the training length of a named profile ('quick' or 'paper')."""
+    if profile is None:
+        return cfg
+    if profile not in PROFILES:
+        raise ConfigError(f"--profile: one of {', '.join(PROFILES)}, got {profile!r}")
+    for key, value in PROFILES[profile].items():
+        setattr(cfg.train, key, value)
+    return cfg
+
+
+def default_run_dir(scheme: str, runs_dir: str | Path = "runs") -> Path:
+    """Where `uavsec train` puts a run of ``scheme`` and where eval/plot look for it."""
+    return Path(runs_dir) / scheme
+
+
+@dataclass
+class RunFiles:
+    """Paths inside a run directory."""
+
+    root: Path
+    config: Path = field(init=False)
+    clusters: Path = field(init=False)
+    metrics: Path = field(init=False)
+    checkpoint: Path = field(init=False)
+    policy: Path = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.root = Path(self.root)
+        self.config = self.root / "config.toml"
+        self.clusters = self.root / "clusters.json"
+        self.metrics = self.root / "metrics.csv"
+        self.checkpoint = self.root / "checkpoint.pt"
+        self.policy = self.root / "policy.pt"
+
+
+def load_run_config(run_dir: str | Path) -> Config:
+    """The resolved configuration a run was trained with."""
+    files = RunFiles(Path(run_dir))
+    if not files.root.is_dir():
+        raise InputFileError(f"{files.root}: no such run directory")
+    if not files.config.exists():
+        raise InputFileError(f"{files.config}: missing; {files.root} is not a uavsec run (train one with `uavsec train`)")
+    try:
+        return config_from_dict(tomllib.loads(files.config.read_text()))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(f"{files.config}: malformed TOML: {exc}") from None
+    except ConfigError as exc:
+        raise InputFileError(f"{files.config}: {exc}") from None
+
+
+def load_run_scenario(run_dir: str | Path, cfg: Config) -> Scenario:
+    """The scenario of a run, with the clustering it trained on."""
+    return build_scenario(cfg, load_clustering(RunFiles(Path(run_dir)).clusters))
+
+
+def make_learner(cfg: Config, env: SecureUavEnv) -> tuple[MADDPG, ReplayBuffer]:
+    """The MADDPG agents and replay buffer for this environment."""
+    t = cfg.train
+    agent = MADDPG(env.num_agents, env.obs_dim, act_dim=3, num_scalars=3, train=t, seed=cfg.seed, device=t.device)
+    buffer = ReplayBuffer(t.buffer_size, env.num_agents, env.obs_dim, 3, seed=cfg.seed + 1, device=t.device)
+    return agent, buffer
+
+
+def _write_metrics(path: Path, columns: list[str], rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({c: (repr(row[c]) if isinstance(row[c], float) else row[c]) for c in columns})
+    write_text_atomic(path, buf.getvalue())
+
+
+def save_checkpoint(files: RunFiles, cfg: Config, agent: MADDPG, buffer: ReplayBuffer, episode: int,
+                    rows: list[dict]) -> None:
+    """Write the complete training state atomically (temp file + rename)."""
+    state = {
+        "format": "uavsec-checkpoint", "version": CHECKPOINT_VERSION, "uavsec": __version__,
+        "scheme": cfg.scheme, "config_toml": to_toml(cfg), "episode": episode,
+        "agent": agent.state_dict(), "buffer": buffer.state_dict(),
+        "torch_rng": torch.get_rng_state(), "metrics": rows,
+    }
+    with atomic_path(files.checkpoint) as tmp:
+        torch.save(state, tmp)
+
+
+def load_checkpoint(path: Path) -> dict:
+    """Load a checkpoint without executing code from it (``weights_only=True``)."""
+    if not path.exists():
+        raise InputFileError(f"{path}: no checkpoint to resume from")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for truncated / hostile files
+        reason = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else exc.__class__.__name__
+        raise InputFileError(f"{path}: not a loadable uavsec checkpoint ({reason})") from None
+    if not isinstance(state, dict) or state.get("format") != "uavsec-checkpoint":
+        raise InputFileError(f"{path}: not a uavsec checkpoint")
+    if state.get("version") != CHECKPOINT_VERSION:
+        raise InputFileError(f"{path}: checkpoint version {state.get('version')} (this uavsec reads {CHECKPOINT_VERSION})")
+    return state
+
+
+class _GracefulInterrupt:
+    """First Ctrl-C: finish the current episode, checkpoint, stop. Second: stop at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old: Any = None
+
+    def __enter__(self) -> "_GracefulInterrupt":
+        try:
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        except ValueError:  # not the main thread (e.g. a worker): no handler
+            self._old = None
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
+def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool) -> tuple[Config, bool]:
+    """Create or reopen the run directory; returns (config to use, whether a checkpoint is resumed)."""
+    exists = files.config.exists() or files.metrics.exists() or files.checkpoint.exists()
+    if resume and files.checkpoint.exists():
+        run_cfg = load_run_config(files.root)
+        if run_cfg.scheme != cfg.scheme:
+            raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
+        run_cfg.train.episodes = cfg.train.episodes  # resuming may extend a run
+        return run_cfg, True
+    if exists and not resume and not force:
+        raise UavsecError(f"{files.root}: a run already exists; pass --resume to continue it or --force to replace it")
+    if force and files.root.exists():
+        shutil.rmtree(files.root)
+    files.root.mkdir(parents=True, exist_ok=True)
+    return cfg, False
+
+
+def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool = False,
+          progress: bool = True, stop_after: int | None = None) -> Path:
+    """Train ``cfg.scheme`` into ``run_dir``; returns the run directory.
+
+    ``stop_after`` ends after that many episodes of this call (tests use it to
+    simulate an interruption).
+    """
+    files = RunFiles(Path(run_dir))
+    cfg, resuming = _prepare_run_dir(cfg, files, resume, force)
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    if resuming:
+        state = load_checkpoint(files.checkpoint)
+        scenario = load_run_scenario(files.root, cfg)
+    else:
+        scenario = build_scenario(cfg)
+        save_clustering(scenario.clustering, files.clusters)
+        write_text_atomic(files.config, to_toml(cfg))
+        state = None
+    torch.manual_seed(cfg.seed)
+    env = SecureUavEnv(cfg, scenario)
+    agent, buffer = make_learner(cfg, env)
+    columns = metric_columns(env.agents)
+    rows: list[dict] = []
+    start = 0
+    if state is not None:
+        try:
+            agent.load_state_dict(state["agent"])
+            buffer.load_state_dict(state["buffer"])
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise InputFileError(f"{files.checkpoint}: does not fit this scenario ({str(exc).splitlines()[0][:160]})") from None
+        torch.set_rng_state(state["torch_rng"])
+        rows, start = list(state["metrics"]), int(state["episode"])
+        _write_metrics(files.metrics, columns, rows)
+    total = cfg.train.episodes
+    bar = _progress_bar(total, start, cfg.scheme, progress)
+    scale = cfg.rewards.reward_scale
+    done_this_call, last_saved = 0, start
+    with _GracefulInterrupt() as interrupt:
+        for episode in range(start + 1, total + 1):
+            obs = env.reset()
+            records = []
+            while not env.episode_over:
+                lam = agent.act(obs, explore=True)
+                next_obs, rec = env.step(*env.commands_from_actions(lam))
+                buffer.add(obs, lam, rec.reward * scale, next_obs, rec.finished, rec.acting)
+                agent.step_update(buffer)
+                records.append(rec)
+                obs = next_obs
+            row = {"episode": episode} | episode_metrics(env, records)
+            losses = agent.pop_losses()
+            for i, a in enumerate(env.agents):
+                row[f"actor_loss_{a}"] = float(losses["actor"][i])
+                row[f"critic_loss_{a}"] = float(losses["critic"][i])
+            if not all(np.isfinite(v) for v in row.values() if isinstance(v, float)):
+                raise TrainingDiverged(f"{files.root}: NaN or inf in episode {episode}'s losses or rewards; training "
+                                       f"stopped, the last good checkpoint (episode {last_saved}) is kept")
+            rows.append(row)
+            _write_metrics(files.metrics, columns, rows)
+            done_this_call += 1
+            bar.update(1)
+            bar.set_postfix(FST=f"{row['fst_mbit']:.0f}", fair=f"{row['avg_fairness']:.2f}",
+                            reward=f"{row['avg_cum_reward']:.0f}")
+            last = episode == total
+            stop = interrupt.requested or (stop_after is not None and done_this_call >= stop_after)
+            if last or stop or episode % cfg.train.checkpoint_every == 0:
+                save_checkpoint(files, cfg, agent, buffer, episode, rows)
+                last_saved = episode
+            if stop and not last:
+                bar.close()
+                return files.root
+    bar.close()
+    agent.export_policy(files.policy)
+    return files.root
+
+
+def _progress_bar(total: int, start: int, scheme: str, enabled: bool) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=start, desc=f"train {scheme}", unit="ep", disable=not enabled,
+                dynamic_ncols=True)
