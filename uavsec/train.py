@@ -227,20 +227,22 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     with _GracefulInterrupt() as interrupt:
         for episode in range(start + 1, total + 1):
             obs = env.reset()
-            records = []
+            records, updated = [], False
             while not env.episode_over:
                 lam = agent.act(obs, explore=True)
                 next_obs, rec = env.step(*env.commands_from_actions(lam))
                 buffer.add(obs, lam, rec.reward * scale, next_obs, rec.finished, rec.acting)
-                agent.step_update(buffer)
+                updated |= agent.step_update(buffer)
                 records.append(rec)
                 obs = next_obs
             row = {"episode": episode} | episode_metrics(env, records)
             losses = agent.pop_losses()
             for i, a in enumerate(env.agents):
-                row[f"actor_loss_{a}"] = float(losses["actor"][i])
-                row[f"critic_loss_{a}"] = float(losses["critic"][i])
-            if not all(np.isfinite(v) for v in row.values() if isinstance(v, float)):
+                row[f"actor_loss_{a}"] = float(losses["actor_loss"][i])
+                row[f"critic_loss_{a}"] = float(losses["critic_loss"][i])
+            # losses are NaN by design while the buffer is still filling (no update yet)
+            checked = [v for k, v in row.items() if updated or "_loss_" not in k]
+            if not all(np.isfinite(v) for v in checked):
                 raise TrainingDiverged(f"{files.root}: NaN or inf in episode {episode}'s losses or rewards; training "
                                        f"stopped, the last good checkpoint (episode {last_saved}) is kept")
             rows.append(row)

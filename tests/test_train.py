@@ -1,0 +1,108 @@
+"""Training stage: run layout, refusing to overwrite, resume equality, determinism, scheme differences."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+
+from uavsec.config import load_config
+from uavsec.env import SecureUavEnv
+from uavsec.errors import UavsecError
+from uavsec.scenario import build_scenario
+from uavsec.train import load_checkpoint, train
+
+# a short episode (about 12 slots on 2 kJ) and a small learner keep these tests fast
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.hidden=[32, 32]",
+        "train.checkpoint_every=2", "train.threads=1"]
+
+
+def tiny(scheme: str = "sctpd", episodes: int = 4, seed: int = 0, extra: tuple[str, ...] = ()) -> object:
+    return load_config(None, [*TINY, f'scheme="{scheme}"', f"seed={seed}", f"train.episodes={episodes}", *extra])
+
+
+def weights(run: Path) -> dict[str, torch.Tensor]:
+    return torch.load(run / "policy.pt", weights_only=True)
+
+
+def flat(state: object) -> list[torch.Tensor]:
+    if isinstance(state, torch.Tensor):
+        return [state]
+    if isinstance(state, dict):
+        return [t for k in sorted(state) for t in flat(state[k])]
+    if isinstance(state, (list, tuple)):
+        return [t for v in state for t in flat(v)]
+    return []
+
+
+def test_run_layout_and_metrics_columns(tmp_path: Path) -> None:
+    run = train(tiny(episodes=3), tmp_path / "run", progress=False)
+    for name in ("config.toml", "clusters.json", "metrics.csv", "checkpoint.pt", "policy.pt"):
+        assert (run / name).is_file(), name
+    m = pd.read_csv(run / "metrics.csv")
+    assert list(m["episode"]) == [1, 2, 3]
+    for col in ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
+                "avg_speed"):
+        assert col in m.columns
+    for a in ("D1", "D2", "J"):
+        for p in ("actor_loss", "critic_loss", "accel_violation", "distance_violation", "arrived", "energy_left"):
+            assert f"{p}_{a}" in m.columns
+    assert (m["slots"] > 5).all() and m["accel_violation_D1"].between(0, 1).all()
+    # losses exist once the buffer holds a batch (32 transitions ~ 3 episodes of 12 slots)
+    assert m["critic_loss_D1"].notna().iloc[-1]
+
+
+def test_refuses_to_overwrite(tmp_path: Path) -> None:
+    train(tiny(episodes=1), tmp_path / "run", progress=False)
+    with pytest.raises(UavsecError, match="already exists.*--resume.*--force"):
+        train(tiny(episodes=1), tmp_path / "run", progress=False)
+    train(tiny(episodes=1), tmp_path / "run", progress=False, force=True)
+
+
+def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    full = train(tiny(episodes=6), tmp_path / "full", progress=False)
+    part = train(tiny(episodes=6), tmp_path / "part", progress=False, stop_after=3)
+    assert load_checkpoint(part / "checkpoint.pt")["episode"] == 3 and not (part / "policy.pt").exists()
+    train(tiny(episodes=6), part, progress=False, resume=True)
+    assert (full / "metrics.csv").read_text() == (part / "metrics.csv").read_text()
+    for a, b in zip(flat(weights(full)), flat(weights(part)), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_resume_after_crash_rewinds_metrics(tmp_path: Path) -> None:
+    """Episodes after the last checkpoint are replayed, never duplicated."""
+    full = train(tiny(episodes=5), tmp_path / "full", progress=False)
+    part = train(tiny(episodes=5), tmp_path / "part", progress=False, stop_after=2)
+    with open(part / "metrics.csv", "a") as f:  # a crash after episode 3's row, before its checkpoint
+        f.write((full / "metrics.csv").read_text().splitlines()[3] + "\n")
+    train(tiny(episodes=5), part, progress=False, resume=True)
+    assert (full / "metrics.csv").read_text() == (part / "metrics.csv").read_text()
+
+
+def test_same_seed_same_numbers_other_seed_differs(tmp_path: Path) -> None:
+    a = train(tiny(episodes=4, seed=3), tmp_path / "a", progress=False)
+    b = train(tiny(episodes=4, seed=3), tmp_path / "b", progress=False)
+    c = train(tiny(episodes=4, seed=4), tmp_path / "c", progress=False)
+    assert (a / "metrics.csv").read_text() == (b / "metrics.csv").read_text()
+    assert (a / "metrics.csv").read_text() != (c / "metrics.csv").read_text()
+
+
+def test_scheme_differences() -> None:
+    envs = {s: SecureUavEnv(c, build_scenario(c)) for s in ("sctpd", "ben1", "ben2") for c in [tiny(s)]}
+    assert envs["sctpd"].agents == ["D1", "D2", "J"] and envs["ben1"].agents == ["D1", "D2", "J"]
+    assert envs["ben2"].agents == ["D1", "D2"]  # Ben2: no jammer agent
+    assert envs["ben2"].obs_dim == envs["sctpd"].obs_dim - 2  # J's position is not observed
+    assert envs["sctpd"].fair and envs["ben2"].fair and not envs["ben1"].fair
+
+
+def test_ben2_run_has_no_j_columns(tmp_path: Path) -> None:
+    run = train(tiny("ben2", episodes=1), tmp_path / "b2", progress=False)
+    cols = pd.read_csv(run / "metrics.csv").columns
+    assert "arrived_D2" in cols and not any(c.endswith("_J") for c in cols)
+
+
+def test_resume_rejects_other_scheme(tmp_path: Path) -> None:
+    train(tiny("ben1", episodes=2), tmp_path / "r", progress=False, stop_after=1)
+    with pytest.raises(UavsecError, match="is a ben1 run"):
+        train(tiny("sctpd", episodes=2), tmp_path / "r", progress=False, resume=True)

@@ -1,0 +1,82 @@
+"""`uavsec reproduce`: cluster -> train (three schemes) -> evaluate -> plot -> claims, resumable.
+
+Every stage is skipped when its outputs are already there for the same
+configuration, so an interrupted reproduction continues where it stopped; a
+stage whose configuration changed is redone (and says so).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import pandas as pd
+
+from .bench import eval_is_current, evaluate_all, evaluate_run
+from .config import SCHEMES, Config, to_toml
+from .train import RunFiles, apply_profile, default_run_dir, train
+
+
+@dataclass
+class ReproduceResult:
+    """What a reproduction produced."""
+
+    runs: dict[str, Path]
+    figures: list[Path] = field(default_factory=list)
+    bench_md: Path | None = None
+    claims_md: str = ""
+
+
+def scheme_config(base: Config, scheme: str) -> Config:
+    """The base configuration with ``scheme`` set (a fresh copy)."""
+    from .config import config_from_dict, to_dict
+
+    data = to_dict(base)
+    data["scheme"] = scheme
+    return config_from_dict(data)
+
+
+def train_stage(cfg: Config, run_dir: Path, log: Callable[[str], None], progress: bool) -> str:
+    """Train unless the run is complete for this configuration; resume a partial one."""
+    files = RunFiles(run_dir)
+    wanted = to_toml(cfg)
+    same = files.config.exists() and files.config.read_text() == wanted
+    if same and files.policy.exists():
+        log(f"train {cfg.scheme}: up to date in {run_dir}")
+        return "skipped"
+    if same and files.checkpoint.exists():
+        log(f"train {cfg.scheme}: resuming {run_dir}")
+        train(cfg, run_dir, resume=True, progress=progress)
+        return "resumed"
+    if files.root.exists() and any(files.root.iterdir()):
+        log(f"train {cfg.scheme}: configuration changed, retraining {run_dir}")
+    train(cfg, run_dir, force=True, progress=progress)
+    return "trained"
+
+
+def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Path = "runs",
+              figures_dir: str | Path = "figures", progress: bool = True,
+              log: Callable[[str], None] = print) -> ReproduceResult:
+    """Run the whole chain for the three schemes on ``base``'s scenario."""
+    apply_profile(base, profile)
+    runs_dir = Path(runs_dir)
+    runs = {}
+    for scheme in SCHEMES:
+        cfg = scheme_config(base, scheme)
+        run = default_run_dir(scheme, runs_dir)
+        status = train_stage(cfg, run, log, progress)
+        if status != "skipped" or not eval_is_current(run):
+            summary = evaluate_run(run, scheme=scheme, force=True)
+            log(f"eval {scheme}: FST {summary['fst_mbit']:.1f} Mbit, secrecy {summary['total_secrecy_mbit']:.1f} Mbit, "
+                f"fairness {summary['avg_fairness']:.3f}")
+        else:
+            log(f"eval {scheme}: up to date")
+        runs[scheme] = run
+    bench_dir = evaluate_all(runs_dir)
+    from .claims import claims_markdown, evaluate_claims
+    from .plots import plot_all
+
+    figures = plot_all(runs, Path(figures_dir))
+    metrics = {s: [pd.read_csv(RunFiles(r).metrics)] for s, r in runs.items()}
+    claims = claims_markdown(evaluate_claims(metrics))
+    return ReproduceResult(runs=runs, figures=figures, bench_md=bench_dir / "bench.md", claims_md=claims)
