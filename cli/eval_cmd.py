@@ -1,4 +1,4 @@
-"""`uavsec eval`: fly a scripted plan (later also trained policies) and log every slot."""
+"""`uavsec eval`: fly a scripted plan or a trained policy and log every slot."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,7 +13,8 @@ from .common import config_options, echo_path, resolve_config
 def _headline(summary: dict) -> str:
     fair = ", ".join(f"{k} {v:.3f}" for k, v in summary["final_fairness"].items())
     arrived = ", ".join(f"{a} {'yes' if u['arrived'] else 'no'}" for a, u in summary["uavs"].items())
-    return (f"slots {summary['slots']} (ended by {summary['ended_by']})  FST {summary['fst_mbit']:.1f} Mbit  "
+    ended = f" (ended by {summary['ended_by']})" if "ended_by" in summary else ""
+    return (f"slots {summary['slots']}{ended}  FST {summary['fst_mbit']:.1f} Mbit  "
             f"total ST {summary['total_secrecy_mbit']:.1f} Mbit\nfinal Jain index: {fair}\narrived: {arrived}")
 
 
@@ -21,29 +22,42 @@ def _headline(summary: dict) -> str:
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False), default=None,
               help="Plan CSV with columns slot,uav,speed,heading,power (one row per slot from 1 and UAV "
                    "D1..DM, J; speed m/s, heading rad, power W). See examples/tour_plan.csv.")
+@click.option("--bench", "bench", type=click.Choice(["sctpd", "ben1", "ben2", "all"]), default=None,
+              help="Evaluate a trained scheme (from runs/<scheme>/ or --run), or all three with a comparison table.")
+@click.option("--run", "run_dir", type=click.Path(file_okay=False), default=None,
+              help="Run directory of the trained policy (default runs/<scheme>/).")
+@click.option("--runs-dir", default="runs", show_default=True, help="Where --bench looks for runs.")
 @config_options
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Folder for episode.mcap, summary.json and clusters.json.")
-@click.option("--force", is_flag=True, help="Replace an existing DIR/episode.mcap.")
-def command(plan_path: str | None, config_path: str | None, overrides: tuple[str, ...], out_dir: str,
-            force: bool) -> None:
-    """Evaluate a scripted plan: fly it through the paper's physics and log every slot.
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output folder (plan: required; --bench: default RUN/eval, or --runs-dir for 'all').")
+@click.option("--force", is_flag=True, help="Replace an existing evaluation.")
+def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_dir: str, config_path: str | None,
+            overrides: tuple[str, ...], out_dir: str | None, force: bool) -> None:
+    """Evaluate a scripted plan or trained policies, logging every slot to MCAP.
 
-    The episode ends at the plan's last slot or when every UAV's energy is spent,
-    whichever comes first. Writes DIR/episode.mcap (per-slot log, opens in
-    Foxglove; export it with `uavsec export`), DIR/summary.json (FST, total secrecy
-    throughput, fairness, energy, arrival, violations) and DIR/clusters.json.
+    A plan ends at its last slot or when every UAV's energy is spent, whichever
+    comes first; a trained policy flies deterministically (no exploration noise)
+    until the energy is spent. Writes episode.mcap (per-slot log, opens in
+    Foxglove; export it with `uavsec export`) and summary.json (FST, total
+    secrecy throughput, fairness, energy, arrival, violations).
 
     \b
-    Example:
+    Examples:
       uavsec eval --plan examples/tour_plan.csv --out runs/tour
+      uavsec eval --bench ben1            # runs/ben1/ -> runs/ben1/eval/
+      uavsec eval --bench all             # three schemes -> runs/bench.csv, runs/bench.md
     """
+    if (plan_path is None) == (bench is None):
+        raise click.UsageError("give either --plan PLAN.csv or --bench SCHEME")
+    if bench is not None:
+        _eval_bench(bench, run_dir, runs_dir, out_dir, force)
+        return
     from uavsec.evaluate import MCAP_NAME, SUMMARY_NAME, check_can_write, evaluate_plan
     from uavsec.plan import read_plan
     from uavsec.scenario import build_scenario
 
-    if plan_path is None:
-        raise click.UsageError("give --plan PLAN.csv (a plan to evaluate)")
+    if out_dir is None:
+        raise click.UsageError("--plan needs --out DIR")
     cfg = resolve_config(config_path, overrides)
     plan = read_plan(plan_path, cfg)          # a bad plan fails here, before anything is written
     check_can_write(out_dir, force)
@@ -54,4 +68,29 @@ def command(plan_path: str | None, config_path: str | None, overrides: tuple[str
     echo_path("episode log", out / MCAP_NAME)
     echo_path("summary", out / SUMMARY_NAME)
     echo_path("clusters", out / "clusters.json")
+    click.echo(_headline(summary))
+
+
+def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | None, force: bool) -> None:
+    from uavsec.bench import evaluate_all, evaluate_run
+    from uavsec.train import default_run_dir
+
+    if bench == "all":
+        if run_dir is not None:
+            raise click.UsageError("--bench all reads runs/<scheme>/ under --runs-dir; --run is for one scheme")
+        out = evaluate_all(runs_dir, out_dir, force=True)
+        click.echo((out / "bench.md").read_text(), nl=False)
+        echo_path("table", out / "bench.csv")
+        echo_path("table", out / "bench.md")
+        return
+    run = Path(run_dir) if run_dir else default_run_dir(bench, runs_dir)
+    if not (run / "config.toml").exists():
+        from uavsec.errors import InputFileError
+
+        raise InputFileError(f"no {bench} run in {run}/: run `uavsec train --scheme {bench}`"
+                             + (f" --out {run}" if run_dir else ""))
+    out = Path(out_dir) if out_dir else run / "eval"
+    summary = evaluate_run(run, out, scheme=bench, force=True if out_dir is None else force)
+    echo_path("episode log", out / "episode.mcap")
+    echo_path("summary", out / "summary.json")
     click.echo(_headline(summary))
