@@ -1,0 +1,65 @@
+"""`uavsec plot`: the paper's figures (3-10), the benchmark comparison and sweep figures from saved runs."""
+from __future__ import annotations
+
+import click
+
+from uavsec.errors import UavsecError
+
+NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10a", "fig10b", "fig10c",
+         "bench", "sweep", "all")
+SCHEMES = ("sctpd", "ben1", "ben2")
+
+
+def _parse_runs(items: tuple[str, ...]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        scheme, sep, path = item.partition("=")
+        scheme = scheme.strip().lower()
+        if not sep or scheme not in SCHEMES or not path.strip():
+            raise UavsecError(f"--run {item!r}: expected SCHEME=DIR with SCHEME one of {', '.join(SCHEMES)}")
+        out[scheme] = path.strip()
+    return out
+
+
+@click.command("plot")
+@click.argument("names", nargs=-1, required=True, type=click.Choice(NAMES), metavar="NAME...")
+@click.option("--runs-dir", default="runs", show_default=True, type=click.Path(file_okay=False),
+              help="Where to find runs: a runs folder (<dir>/<scheme>*/), a sweep folder (sweep.json) or figures/data.")
+@click.option("--run", "run_items", multiple=True, metavar="SCHEME=DIR",
+              help="Use this run folder for SCHEME (repeatable), e.g. --run ben2=runs/ben2_long.")
+@click.option("--out", "out_dir", default="figures", show_default=True, type=click.Path(file_okay=False),
+              help="Folder the figures (and bench.csv/bench.md) are written to.")
+@click.option("--format", "fmt", default="png,pdf", show_default=True, help="Comma-separated: png, pdf, svg.")
+@click.option("--window", default=20, show_default=True, type=click.IntRange(min=1),
+              help="Moving-average window (episodes) of the training curves.")
+@click.option("--scheme", default="sctpd", show_default=True, type=click.Choice(SCHEMES),
+              help="Scheme whose losses/violations (Figs. 5, 6) and evaluation episode (Figs. 7-10b) are drawn.")
+def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], out_dir: str, fmt: str,
+            window: int, scheme: str) -> None:
+    """Draw figures from saved runs (never from memory) into --out.
+
+    \b
+    NAME: fig3 (reward, secrecy throughput, fairness per episode), fig4 (average speed),
+    fig5 (actor/critic loss), fig6 (constraint violations), fig7 (speed over the flight),
+    fig8 (scheduling, secrecy rate), fig9 (cluster fairness), fig10 (trajectories, power, FST;
+    also fig10a/b/c alone), bench (bars + bench.csv + bench.md), sweep (metrics vs each grid
+    parameter; needs a sweep folder), all.
+
+    \b
+    Examples:
+      uavsec plot all                              # latest run of each scheme under runs/
+      uavsec plot all --runs-dir figures/data      # redraw the committed figures
+      uavsec plot fig3 sweep --runs-dir runs/sweep # mean and 95% band across seeds
+      uavsec plot fig10 --run sctpd=runs/sctpd_2 --format pdf
+    """
+    from uavsec.plots import make_figures
+    from uavsec.plots.runs import find_runs
+    from uavsec.plots.style import parse_formats
+
+    formats = parse_formats(fmt)
+    runset = find_runs(runs_dir, explicit=_parse_runs(run_items))
+    paths = make_figures(names, runset, out_dir, formats=formats, window=window, scheme=scheme)
+    if runset.note:
+        click.echo(f"note: {runset.note}", err=True)
+    for p in paths:
+        click.echo(str(p))

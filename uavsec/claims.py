@@ -1,0 +1,230 @@
+"""The reproduction check: the paper's eight claims of Section IV recomputed from metrics tables.
+
+Input: ``scheme -> [metrics.csv table of each seed]`` (columns of
+:func:`uavsec.metrics.metric_columns`). Several seeds are averaged episode by episode (over
+the episodes every seed has) before anything else. "Last 10%" / "first 10%" are the last /
+first ceil(0.1 * episodes) episodes (at least one). Claims 4-8 are judged on one scheme
+(SCTPD, as the paper's Figs. 4-6 and 10), the others on all three schemes.
+
+Criteria (numbers are the module constants below):
+
+1. Average cumulative secrecy throughput (Fig. 3b, R_average^cum): last-10% means strictly
+   ordered Ben1 > SCTPD > Ben2.
+2. Fairness SCTPD and Ben2 "well above" Ben1 (Fig. 3c, f_average, eqn avefairnessindex):
+   last-10% mean fairness of SCTPD and of Ben2 each at least ``WELL_ABOVE`` = 0.1 higher than Ben1's.
+3. FST (Fig. 10c, R^sum eqn:4.21): last-10% means ordered SCTPD > Ben2 > Ben1.
+4. Average speed settles "near 10-12 m/s" (Fig. 4): last-10% mean in ``SPEED_RANGE`` = [9, 13] m/s.
+5. Acceleration violation "falls from ~0.4-0.6 to below 0.1" (Fig. 6a): for every agent the
+   first-10% mean lies in ``ACCEL_START_RANGE`` = [0.3, 0.7] and the last-10% mean is below
+   ``ACCEL_END_MAX`` = 0.1.
+6. D-distance violations "go to 0" (Fig. 6b): every D's last-10% mean below ``DIST_ZERO`` = 0.02
+   (J is not part of the claim; its number is reported).
+7. Critic loss "goes to ~0", actor loss "to a negative value" (Fig. 5): for every agent the
+   last-10% mean critic loss is below ``CRITIC_FRACTION`` = 5% of its peak (the maximum of its
+   moving average over a window of 10% of the episodes, so one spike does not set the peak), and
+   the last-10% mean actor loss is < 0.
+8. UAVs return to their end points before the energy runs out: the fraction of last-10% episodes
+   in which every D arrived (``arrived_D*`` = 1) is at least ``ARRIVAL_MIN`` = 0.9 (J reported).
+
+Bounds given as "at least" / "in [a, b]" are inclusive, "below" / "ordered" are strict; every
+comparison allows ``EPS`` = 1e-9 of rounding. A claim whose inputs are missing (a scheme not
+trained, losses never logged) is "not held", and its evidence says what is missing.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Iterator, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+LAST_FRACTION = 0.1
+WELL_ABOVE = 0.1
+SPEED_RANGE = (9.0, 13.0)
+ACCEL_START_RANGE = (0.3, 0.7)
+ACCEL_END_MAX = 0.1
+DIST_ZERO = 0.02
+CRITIC_FRACTION = 0.05
+ARRIVAL_MIN = 0.9
+EPS = 1e-9  # comparisons lean this much to the strict side: a mean that rounds (0.02 -> 0.0199...) flips nothing
+
+LABEL = {"sctpd": "SCTPD", "ben1": "Ben1", "ben2": "Ben2"}
+TEXTS = {
+    1: "Average cumulative secrecy throughput Ben1 > SCTPD > Ben2",
+    2: "Fairness of SCTPD and Ben2 well above Ben1",
+    3: "FST: SCTPD highest, Ben1 lowest",
+    4: "Average speed settles near 10-12 m/s",
+    5: "Acceleration-violation probability falls from ~0.4-0.6 to below 0.1",
+    6: "D-distance violations go to 0",
+    7: "Critic loss goes to ~0 and actor loss to a negative value",
+    8: "UAVs return to their end points before the energy runs out",
+}
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper, whether the runs bear it out, and the measured numbers."""
+
+    id: int
+    text: str
+    held: bool
+    evidence: str
+
+
+Metrics = Mapping[str, Sequence[pd.DataFrame]]
+
+
+def block(n: int) -> int:
+    """Episodes in the first / last 10% block (at least one)."""
+    return max(1, math.ceil(LAST_FRACTION * n))
+
+
+def seed_curve(tables: Sequence[pd.DataFrame], column: str) -> np.ndarray:
+    """Per-episode mean over seeds of one column, on the episodes every seed has."""
+    common = sorted(set.intersection(*(set(t["episode"].astype(int)) for t in tables)))
+    ys = np.vstack([t.drop_duplicates("episode", keep="last").set_index("episode")[column]
+                    .reindex(common).to_numpy(float) for t in tables])
+    with _quiet():
+        return np.nanmean(ys, axis=0)
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence numpy's 'mean of empty slice' warnings (all-NaN columns give NaN, as intended)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
+
+
+def _mean(y: np.ndarray) -> float:
+    with _quiet():
+        return float(np.nanmean(y)) if y.size else float("nan")
+
+
+def last_mean(tables: Sequence[pd.DataFrame], column: str) -> float:
+    y = seed_curve(tables, column)
+    return _mean(y[-block(y.size):])
+
+
+def first_mean(tables: Sequence[pd.DataFrame], column: str) -> float:
+    y = seed_curve(tables, column)
+    return _mean(y[: block(y.size)])
+
+
+def agents_with(tables: Sequence[pd.DataFrame], prefix: str) -> list[str]:
+    """Agents having a ``<prefix>_<agent>`` column, D1..DM then J."""
+    cols = set.intersection(*(set(t.columns) for t in tables))
+    names = [c[len(prefix) + 1:] for c in cols if c.startswith(prefix + "_")]
+    return sorted(names, key=lambda a: (a == "J", int(a[1:]) if a[1:].isdigit() else 0, a))
+
+
+def _seeds(tables: Sequence[pd.DataFrame]) -> str:
+    return f" (n={len(tables)} seeds)" if len(tables) > 1 else ""
+
+
+def _missing(cid: int, schemes: Sequence[str]) -> Claim:
+    return Claim(cid, TEXTS[cid], False, "not checked: no " + ", ".join(schemes) + " run")
+
+
+def _order_claim(cid: int, metrics: Metrics, column: str, order: Sequence[str], unit: str) -> Claim:
+    lack = [s for s in order if not metrics.get(s)]
+    if lack:
+        return _missing(cid, lack)
+    vals = {s: last_mean(metrics[s], column) for s in order}
+    held = all(vals[a] - vals[b] > EPS for a, b in zip(order, order[1:]))
+    ev = "last 10%: " + " vs ".join(f"{LABEL.get(s, s)} {vals[s]:.4g}{unit}" for s in order)
+    return Claim(cid, TEXTS[cid], bool(held), ev + f" (needed {' > '.join(LABEL.get(s, s) for s in order)})")
+
+
+def claim_fairness(metrics: Metrics) -> Claim:
+    lack = [s for s in ("sctpd", "ben1", "ben2") if not metrics.get(s)]
+    if lack:
+        return _missing(2, lack)
+    v = {s: last_mean(metrics[s], "avg_fairness") for s in ("sctpd", "ben1", "ben2")}
+    held = v["sctpd"] - v["ben1"] >= WELL_ABOVE - EPS and v["ben2"] - v["ben1"] >= WELL_ABOVE - EPS
+    ev = (f"last 10%: SCTPD {v['sctpd']:.3f}, Ben2 {v['ben2']:.3f}, Ben1 {v['ben1']:.3f}; margins "
+          f"{v['sctpd'] - v['ben1']:+.3f}, {v['ben2'] - v['ben1']:+.3f} (needed >= {WELL_ABOVE})")
+    return Claim(2, TEXTS[2], bool(held), ev)
+
+
+def claim_speed(tables: Sequence[pd.DataFrame], name: str) -> Claim:
+    v = last_mean(tables, "avg_speed")
+    lo, hi = SPEED_RANGE
+    return Claim(4, TEXTS[4], bool(lo - EPS <= v <= hi + EPS),
+                 f"{name} last 10%: {v:.2f} m/s{_seeds(tables)} (needed in [{lo:g}, {hi:g}])")
+
+
+def claim_accel(tables: Sequence[pd.DataFrame], name: str) -> Claim:
+    agents = agents_with(tables, "accel_violation")
+    lo, hi = ACCEL_START_RANGE
+    first = {a: first_mean(tables, f"accel_violation_{a}") for a in agents}
+    last = {a: last_mean(tables, f"accel_violation_{a}") for a in agents}
+    held = bool(agents) and all(lo - EPS <= first[a] <= hi + EPS and last[a] < ACCEL_END_MAX - EPS for a in agents)
+    ev = f"{name}: " + ", ".join(f"{a} {first[a]:.3f} -> {last[a]:.3f}" for a in agents)
+    return Claim(5, TEXTS[5], held, ev + f" (first 10% -> last 10%; needed [{lo:g}, {hi:g}] -> < {ACCEL_END_MAX:g})")
+
+
+def claim_distance(tables: Sequence[pd.DataFrame], name: str) -> Claim:
+    agents = agents_with(tables, "distance_violation")
+    last = {a: last_mean(tables, f"distance_violation_{a}") for a in agents}
+    ds = [a for a in agents if a.startswith("D")]
+    held = bool(ds) and all(last[a] < DIST_ZERO - EPS for a in ds)
+    ev = f"{name} last 10%: " + ", ".join(f"{a} {last[a]:.3f}" for a in agents)
+    return Claim(6, TEXTS[6], held, ev + f" (needed every D < {DIST_ZERO:g})")
+
+
+def claim_losses(tables: Sequence[pd.DataFrame], name: str) -> Claim:
+    agents = agents_with(tables, "critic_loss")
+    parts, held = [], bool(agents)
+    for a in agents:
+        critic = seed_curve(tables, f"critic_loss_{a}")
+        actor_final = last_mean(tables, f"actor_loss_{a}")
+        ma = pd.Series(critic).rolling(block(critic.size), min_periods=1).mean().to_numpy(float)
+        peak = float(np.nanmax(ma)) if np.isfinite(ma).any() else float("nan")
+        final = _mean(critic[-block(critic.size):])
+        ok = np.isfinite(final) and np.isfinite(peak) and peak > 0 and final < CRITIC_FRACTION * peak \
+            and np.isfinite(actor_final) and actor_final < 0
+        held &= bool(ok)
+        ratio = final / peak if np.isfinite(peak) and peak > 0 else float("nan")
+        parts.append(f"{a} critic {final:.3g} ({100 * ratio:.1f}% of peak {peak:.3g}), actor {actor_final:.3g}")
+    ev = f"{name} last 10%: " + ("; ".join(parts) if parts else "no loss columns")
+    return Claim(7, TEXTS[7], held, ev + f" (needed critic < {100 * CRITIC_FRACTION:g}% of peak, actor < 0)")
+
+
+def claim_arrival(tables: Sequence[pd.DataFrame], name: str) -> Claim:
+    agents = agents_with(tables, "arrived")
+    ds = [a for a in agents if a.startswith("D")]
+    if not ds:
+        return Claim(8, TEXTS[8], False, f"{name}: no arrived_D* columns")
+    all_d = [t.assign(_all_d=(t[[f"arrived_{a}" for a in ds]] >= 0.5).all(axis=1).astype(float)) for t in tables]
+    frac = last_mean(all_d, "_all_d")
+    ev = f"{name} last 10%: all D arrived in {100 * frac:.0f}% of episodes{_seeds(tables)}"
+    if "J" in agents:
+        ev += f", J in {100 * last_mean(tables, 'arrived_J'):.0f}%"
+    return Claim(8, TEXTS[8], bool(frac >= ARRIVAL_MIN - EPS), ev + f" (needed >= {100 * ARRIVAL_MIN:.0f}%)")
+
+
+def evaluate_claims(metrics: Metrics, scheme: str = "sctpd") -> list[Claim]:
+    """The eight claims, in order; claims 4-8 judged on ``scheme``'s runs."""
+    metrics = {s: list(t) for s, t in metrics.items() if t is not None and len(t)}
+    out = [_order_claim(1, metrics, "avg_cum_secrecy_mbit", ("ben1", "sctpd", "ben2"), " Mbit"),
+           claim_fairness(metrics),
+           _order_claim(3, metrics, "fst_mbit", ("sctpd", "ben2", "ben1"), " Mbit")]
+    tables = metrics.get(scheme)
+    name = LABEL.get(scheme, scheme)
+    checks = (claim_speed, claim_accel, claim_distance, claim_losses, claim_arrival)
+    for cid, check in zip(range(4, 9), checks):
+        out.append(check(tables, name) if tables else _missing(cid, [scheme]))
+    return out
+
+
+def claims_markdown(claims: Sequence[Claim]) -> str:
+    """The claims as a Markdown table: number, claim, held / not held, measured numbers."""
+    lines = ["| # | Claim (paper, Sec. IV) | Result | Measured |", "|---|---|---|---|"]
+    for c in claims:
+        ev = c.evidence.replace("|", "\\|")
+        lines.append(f"| {c.id} | {c.text} | {'held' if c.held else 'not held'} | {ev} |")
+    return "\n".join(lines) + "\n"

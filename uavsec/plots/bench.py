@@ -1,0 +1,102 @@
+"""The benchmark comparison: FST, total secrecy throughput and mean fairness of SCTPD, Ben1
+and Ben2 from each evaluation's ``summary.json``, as grouped bars and as CSV/Markdown tables.
+
+Several seeds of a scheme: the mean and the half-width of the 95% Student-t interval.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..atomic import write_text_atomic
+from ..errors import InputFileError
+from .style import (FORMATS, PAGE_IN, Drawn, finish, new_figure, order_schemes, panel_title, scheme_color,
+                    scheme_label, style)
+from .training import mean_ci
+
+BENCH_METRICS = (("fst_mbit", "FST (Mbit)", "{:.1f}"),
+                 ("total_secrecy_mbit", "Secrecy throughput (Mbit)", "{:.1f}"),
+                 ("avg_fairness", "Mean fairness index", "{:.3f}"))
+EXTRA = (("energy_left_j", "Energy left, mean over UAVs (J)", "{:.0f}"),
+         ("arrived", "UAVs arrived (fraction)", "{:.2f}"))
+
+
+def _values(summary: dict, source: str) -> dict[str, float]:
+    try:
+        out = {k: float(summary[k]) for k, _, _ in BENCH_METRICS}
+        uavs = summary.get("uavs", {})
+        out["energy_left_j"] = float(np.mean([u["energy_left_j"] for u in uavs.values()])) if uavs else np.nan
+        out["arrived"] = float(np.mean([bool(u["arrived"]) for u in uavs.values()])) if uavs else np.nan
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputFileError(f"{source}: summary lacks {exc} (expected uavsec's eval summary.json)") from None
+    return out
+
+
+def bench_table(summaries: Mapping[str, Sequence[dict]]) -> pd.DataFrame:
+    """One row per scheme: n (seeds), then ``<metric>`` (mean) and ``<metric>_ci95`` (half-width,
+    NaN for one seed) for FST, total secrecy throughput, mean fairness, energy left, arrival."""
+    rows = []
+    for s in order_schemes(list(summaries)):
+        vals = [_values(d, f"{s} summary #{i}") for i, d in enumerate(summaries[s])]
+        row: dict = {"scheme": s, "n": len(vals)}
+        for key, _, _ in BENCH_METRICS + EXTRA:
+            mean, half, _ = mean_ci(np.array([v[key] for v in vals]))
+            row[key], row[f"{key}_ci95"] = float(mean[0]), float(half[0])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def bench_markdown(table: pd.DataFrame) -> str:
+    """The table in Markdown: 'mean ± CI (n)' cells when several seeds."""
+    heads = ["Scheme", "Seeds"] + [label for _, label, _ in BENCH_METRICS + EXTRA]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    for _, r in table.iterrows():
+        cells = [scheme_label(r["scheme"]), str(int(r["n"]))]
+        for key, _, fmt in BENCH_METRICS + EXTRA:
+            cell = fmt.format(r[key]) if np.isfinite(r[key]) else "-"
+            if np.isfinite(r[f"{key}_ci95"]):
+                cell += " ± " + fmt.format(r[f"{key}_ci95"])
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
+                 formats: Sequence[str] = FORMATS) -> Drawn:
+    """Bars of FST, total secrecy throughput and mean fairness per scheme (95% CI whiskers when
+    several seeds), one panel per metric since their units differ."""
+    schemes = list(table["scheme"])
+    x = np.arange(len(schemes))
+    with style():
+        fig, axes = new_figure(3, 3, PAGE_IN, 2.0)
+        for i, (ax, (key, label, fmt)) in enumerate(zip(axes, BENCH_METRICS)):
+            err = table[f"{key}_ci95"].to_numpy(float)
+            bars = ax.bar(x, table[key].to_numpy(float), 0.6, color=[scheme_color(s) for s in schemes],
+                          yerr=np.where(np.isfinite(err), err, 0.0) if np.isfinite(err).any() else None,
+                          capsize=2, error_kw={"lw": 0.7})
+            ax.bar_label(bars, labels=[fmt.format(v) for v in table[key]], fontsize=5.5, padding=1)
+            ax.set_xticks(x, [scheme_label(s) for s in schemes])
+            ax.set_ylabel(label)
+            ax.margins(y=0.15)
+            ax.grid(axis="x", visible=False)
+            panel_title(ax, i, label.split(" (")[0] + ".")
+        n = table["n"].to_numpy(int)
+        if (n > 1).any():
+            fig.suptitle(f"Evaluation, mean and 95% CI over n={int(n.min())}-{int(n.max())} seeds"
+                         if n.min() != n.max() else f"Evaluation, mean and 95% CI (n={int(n[0])} seeds)", fontsize=7)
+        return finish(fig, out_base, formats)
+
+
+def bench(summaries: Mapping[str, Sequence[dict]], out_dir: str | Path, *,
+          formats: Sequence[str] = FORMATS) -> Drawn:
+    """``bench.<fmt>``, ``bench.csv`` and ``bench.md`` in ``out_dir``; the paths are in ``Drawn.paths``."""
+    out_dir = Path(out_dir)
+    table = bench_table(summaries)
+    drawn = bench_figure(table, out_dir / "bench", formats=formats)
+    write_text_atomic(out_dir / "bench.csv", table.to_csv(index=False, float_format="%.6g"))
+    write_text_atomic(out_dir / "bench.md", bench_markdown(table))
+    drawn.paths += [out_dir / "bench.csv", out_dir / "bench.md"]
+    return drawn

@@ -1,0 +1,173 @@
+"""Training-curve figures from ``metrics.csv``: Figs. 3, 4, 5, 6 and 10(c) of the paper.
+
+Every function takes ``scheme -> [metrics table of each seed]`` (Figs. 3, 4, 10c) or the
+seed tables of one scheme (Figs. 5, 6). One seed: the raw curve as a faint line and its
+trailing moving average on top. Several seeds: the across-seed mean (faint), the mean of
+the seeds' moving averages, and its 95% Student-t band; the legend says "(n=3 seeds)".
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+
+from .style import (COLUMN_IN, FORMATS, PAGE_IN, Drawn, agent_color, finish, moving_average, new_figure,
+                    order_schemes, panel_title, scheme_color, scheme_label, style)
+
+Metrics = Mapping[str, Sequence[pd.DataFrame]]
+
+
+def mean_ci(samples: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, half-width of the two-sided Student-t confidence interval, and n, along axis 0.
+
+    half = t_{(1+level)/2, n-1} * s / sqrt(n), with s the sample std (ddof = 1); NaNs are
+    left out per column; half is NaN where fewer than two finite samples exist.
+    """
+    from scipy import stats  # heavy import, only where a band is drawn
+
+    x = np.asarray(samples, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
+    ok = np.isfinite(x)
+    n = ok.sum(0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(n > 0, np.where(ok, x, 0.0).sum(0) / np.maximum(n, 1), np.nan)
+        dev = np.where(ok, x - mean, 0.0)
+        sd = np.sqrt((dev**2).sum(0) / np.maximum(n - 1, 1))
+        tval = stats.t.ppf(0.5 + level / 2.0, np.maximum(n - 1, 1))
+        half = np.where(n >= 2, tval * sd / np.sqrt(np.maximum(n, 1)), np.nan)
+    return mean, half, n
+
+
+def stack_seeds(tables: Sequence[pd.DataFrame], column: str) -> tuple[np.ndarray, np.ndarray]:
+    """(episodes common to every seed, values (seeds, episodes)) of one column."""
+    common = sorted(set.intersection(*(set(t["episode"].astype(int)) for t in tables)))
+    ep = np.asarray(common, dtype=int)
+    ys = [t.drop_duplicates("episode", keep="last").set_index("episode")[column].reindex(ep).to_numpy(float)
+          for t in tables]
+    return ep, np.vstack(ys) if ys else np.empty((0, 0))
+
+
+def draw_series(ax: Axes, tables: Sequence[pd.DataFrame], column: str, label: str, color: str,
+                window: int) -> None:
+    """Raw (faint) + moving average of one column; mean and 95% band when several seeds."""
+    ep, ys = stack_seeds(tables, column)
+    n = ys.shape[0]
+    if n == 1:
+        ax.plot(ep, ys[0], color=color, alpha=0.25, lw=0.5)
+        ax.plot(ep, moving_average(ys[0], window), color=color, lw=1.1, label=label)
+        return
+    smooth = np.vstack([moving_average(y, window) for y in ys])
+    raw_mean, _, _ = mean_ci(ys)
+    mean, half, _ = mean_ci(smooth)
+    ax.plot(ep, raw_mean, color=color, alpha=0.25, lw=0.5)
+    ax.plot(ep, mean, color=color, lw=1.1, label=f"{label} (n={n} seeds)")
+    ax.fill_between(ep, mean - half, mean + half, color=color, alpha=0.2, lw=0)
+
+
+def _legend(ax: Axes, window: int, **kw) -> None:
+    ax.legend(title=f"moving avg., {window} ep.", title_fontsize=5.5, **kw)
+
+
+def draw_schemes(ax: Axes, metrics: Metrics, column: str, window: int) -> None:
+    """One curve per scheme (SCTPD, Ben1, Ben2 order)."""
+    for s in order_schemes(list(metrics)):
+        draw_series(ax, metrics[s], column, scheme_label(s), scheme_color(s), window)
+    ax.set_xlabel("Episode")
+
+
+def agents_in(tables: Sequence[pd.DataFrame], prefix: str) -> list[str]:
+    """Agents with a ``<prefix>_<agent>`` column in every table, D1..DM then J."""
+    cols = set.intersection(*(set(t.columns) for t in tables))
+    names = [c[len(prefix) + 1:] for c in cols if c.startswith(prefix + "_")]
+    return sorted(names, key=lambda a: (a == "J", a == "E", int(a[1:]) if a[1:].isdigit() else 0, a))
+
+
+def draw_agents(ax: Axes, tables: Sequence[pd.DataFrame], prefix: str, window: int,
+                agents: Sequence[str] | None = None) -> None:
+    """One curve per agent of one scheme's ``<prefix>_<agent>`` columns."""
+    for a in agents or agents_in(tables, prefix):
+        draw_series(ax, tables, f"{prefix}_{a}", a, agent_color(a), window)
+    ax.set_xlabel("Episode")
+
+
+def fig3(metrics: Metrics, out_base: str | Path | None = None, *, window: int = 20,
+         formats: Sequence[str] = FORMATS) -> Drawn:
+    """Fig. 3, the training process: (a) r_average^cum, (b) R_average^cum, (c) f_average
+    (eqn avefairnessindex) per episode, SCTPD vs Ben1 vs Ben2."""
+    panels = (("avg_cum_reward", "Average cumulative reward.", "Average cumulative reward"),
+              ("avg_cum_secrecy_mbit", "Average cumulative security throughput.", "Secrecy throughput (Mbit)"),
+              ("avg_fairness", "Average fairness index.", "Fairness index"))
+    with style():
+        fig, axes = new_figure(3, 3, PAGE_IN, 2.1)
+        for i, (ax, (col, title, ylab)) in enumerate(zip(axes, panels)):
+            draw_schemes(ax, metrics, col, window)
+            panel_title(ax, i, title)
+            ax.set_ylabel(ylab)
+        _legend(axes[0], window)
+        return finish(fig, out_base, formats)
+
+
+def fig4(metrics: Metrics, out_base: str | Path | None = None, *, window: int = 20,
+         formats: Sequence[str] = FORMATS, v_min_power: float | None = None) -> Drawn:
+    """Fig. 4, average speed per episode; ``v_min_power`` (speed of minimum propulsion power,
+    eqn:4.14) is drawn as a dashed reference line when given."""
+    with style():
+        fig, (ax,) = new_figure(1, 1, COLUMN_IN, 2.3)
+        draw_schemes(ax, metrics, "avg_speed", window)
+        if v_min_power is not None:
+            ax.axhline(v_min_power, color="0.3", ls="--", lw=0.7, label=f"min-power speed {v_min_power:.1f} m/s")
+        panel_title(ax, None, "Average speed per episode with training.")
+        ax.set_ylabel("Average speed (m/s)")
+        _legend(ax, window)
+        return finish(fig, out_base, formats)
+
+
+def _two_panel_agents(tables: Sequence[pd.DataFrame], specs, out_base, window, formats) -> Drawn:
+    with style():
+        fig, axes = new_figure(2, 2, PAGE_IN, 2.3)
+        for i, (ax, (prefix, title, ylab)) in enumerate(zip(axes, specs)):
+            draw_agents(ax, tables, prefix, window)
+            panel_title(ax, i, title)
+            ax.set_ylabel(ylab)
+            _legend(ax, window)
+        return finish(fig, out_base, formats)
+
+
+def fig5(tables: Sequence[pd.DataFrame], out_base: str | Path | None = None, *, window: int = 20,
+         formats: Sequence[str] = FORMATS) -> Drawn:
+    """Fig. 5, training loss per episode: (a) actor loss, (b) critic loss of each agent (one scheme)."""
+    return _two_panel_agents(tables, (("actor_loss", "The actor loss of each agent.", "Actor loss"),
+                                      ("critic_loss", "The critic loss of each agent.", "Critic loss")),
+                             out_base, window, formats)
+
+
+def fig6(tables: Sequence[pd.DataFrame], out_base: str | Path | None = None, *, window: int = 20,
+         formats: Sequence[str] = FORMATS) -> Drawn:
+    """Fig. 6, probability (fraction of an episode's slots) of (a) acceleration (C7) and
+    (b) distance (C3) constraint violation of each agent (one scheme)."""
+    return _two_panel_agents(tables, (("accel_violation", "The probability of acceleration constraint violation.",
+                                       "Probability"),
+                                      ("distance_violation", "The probability of the distance constraint violation.",
+                                       "Probability")),
+                             out_base, window, formats)
+
+
+def draw_fst(ax: Axes, metrics: Metrics, window: int) -> None:
+    """FST R^sum (eqn:4.21) per training episode for every scheme."""
+    draw_schemes(ax, metrics, "fst_mbit", window)
+    ax.set_ylabel("FST (Mbit)")
+
+
+def fig10c(metrics: Metrics, out_base: str | Path | None = None, *, window: int = 20,
+           formats: Sequence[str] = FORMATS) -> Drawn:
+    """Fig. 10(c), the average FST per training episode, all schemes."""
+    with style():
+        fig, (ax,) = new_figure(1, 1, COLUMN_IN, 2.3)
+        draw_fst(ax, metrics, window)
+        panel_title(ax, 2, "The average FST.")
+        _legend(ax, window)
+        return finish(fig, out_base, formats)
