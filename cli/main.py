@@ -24,6 +24,17 @@ COMMANDS = {
     "reproduce": "reproduce_cmd",
     "sweep": "sweep_cmd",
 }
+# one-line help shown by `uavsec --help` without importing torch and friends
+SUMMARIES = {
+    "config": "Show or check the resolved configuration (units, provenance).",
+    "cluster": "K-means of the users and their assignment to D1..DM.",
+    "train": "Train SCTPD, Ben1 or Ben2 with MADDPG (resumable).",
+    "eval": "Evaluate a scripted plan or trained policies; per-slot MCAP log.",
+    "export": "Export an episode MCAP to CSV or Parquet tables.",
+    "plot": "Regenerate Figs. 3-10 and the benchmark comparison from saved runs.",
+    "reproduce": "cluster -> train (3 schemes) -> eval -> plot -> claims, resumable.",
+    "sweep": "Many seeds / scenario grids on a local pool or Ray.",
+}
 
 
 class LazyGroup(click.Group):
@@ -36,6 +47,12 @@ class LazyGroup(click.Group):
         if name not in COMMANDS or not importlib.util.find_spec(f"uavsec.cli.{COMMANDS[name]}"):
             return None
         return importlib.import_module(f"uavsec.cli.{COMMANDS[name]}").command
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, SUMMARIES[name]) for name in self.list_commands(ctx)]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})

@@ -1,0 +1,39 @@
+"""`uavsec reproduce`: the whole chain, resumable."""
+from __future__ import annotations
+
+import click
+
+from uavsec.train import PROFILES
+
+from .common import config_options, echo_path, resolve_config
+
+
+@click.command("reproduce")
+@click.option("--profile", type=click.Choice(list(PROFILES)), default="quick", show_default=True,
+              help=f"quick = {PROFILES['quick']['episodes']} episodes per scheme (minutes); "
+                   "paper = 1000 episodes per scheme (hours).")
+@config_options
+@click.option("--runs-dir", default="runs", show_default=True, help="Where the three runs go (runs/<scheme>/).")
+@click.option("--figures-dir", default="figures", show_default=True, help="Where the figures go.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def command(profile: str, config_path: str | None, overrides: tuple[str, ...], runs_dir: str, figures_dir: str,
+            quiet: bool) -> None:
+    """Cluster -> train SCTPD, Ben1, Ben2 -> evaluate -> plot -> recompute the claims.
+
+    A stage whose outputs already exist for the same configuration is skipped,
+    and an interrupted training resumes from its checkpoint, so running the
+    command again continues where it stopped. Ends with the figure paths and the
+    table of the paper's claims (held / not held, with numbers). For several
+    seeds with confidence bands use `uavsec sweep`.
+    """
+    from uavsec.reproduce import reproduce
+
+    cfg = resolve_config(config_path, overrides)
+    result = reproduce(cfg, profile=profile, runs_dir=runs_dir, figures_dir=figures_dir, progress=not quiet,
+                       log=click.echo)
+    for path in result.figures:
+        echo_path("figure", path)
+    if result.bench_md:
+        echo_path("table", result.bench_md)
+    click.echo("\nClaims of the paper (Section IV) on these runs:\n")
+    click.echo(result.claims_md)
