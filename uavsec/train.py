@@ -37,7 +37,7 @@ from .scenario import Scenario, build_scenario
 CHECKPOINT_VERSION = 1
 PROFILES: dict[str, dict[str, Any]] = {
     # a few minutes for all three schemes together on a 2-core laptop
-    "quick": {"episodes": 60},
+    "quick": {"episodes": 12},
     # the paper's 1000 episodes (convergence reported around 700)
     "paper": {"episodes": 1000},
 }
