@@ -27,14 +27,39 @@ class PropulsionModel:
     def from_config(cls, s: ScenarioConfig) -> "PropulsionModel":
         return cls(s.p_blade, s.p_induced, s.u_tip, s.v0_hover, s.d0_drag, s.rho_air, s.solidity, s.rotor_area)
 
+    @cached_property
+    def _coeffs(self) -> tuple[np.ndarray, ...]:
+        """0-d arrays (P_B, P_I, 3 P_B / U_tip^2, 1 / (2 v_0^2), d_0 rho s A / 2, 1): eqn:4.14 as a polynomial."""
+        c = (self.p_blade, self.p_induced, 3.0 * self.p_blade / self.u_tip**2, 1.0 / (2.0 * self.v0**2),
+             0.5 * self.d0 * self.rho * self.solidity * self.area, 1.0)
+        return tuple(np.array(x) for x in c)  # numpy is faster with 0-d arrays than with Python floats
+
     def power(self, v: np.ndarray | float) -> np.ndarray:
         """Propulsion power P(v) in W: blade profile + induced + parasite (eqn:4.14)."""
         v = np.asarray(v, dtype=float)
+        if v.ndim == 0:  # scalars: the in-place steps of power_of need an array
+            return self.power_of(v.reshape(1))[0]
+        return self.power_of(v)
+
+    def power_of(self, v: np.ndarray) -> np.ndarray:
+        """P(v) (eqn:4.14) of a float array ``v`` with ndim >= 1, the environment's hot path.
+
+        Evaluated as P_B + v^2 (3 P_B / U^2 + d_0 rho s A v / 2) + P_I / sqrt(sqrt(1 + x^2) + x)
+        with x = v^2 / (2 v_0^2): the induced term uses sqrt(1 + x^2) - x = 1 / (sqrt(1 + x^2) + x),
+        which is the same number without the cancellation at high speed.
+        """
+        pb, pi, kb, kx, kp, one = self._coeffs
         v2 = v * v
-        blade = self.p_blade * (1.0 + 3.0 * v2 / self.u_tip**2)
-        induced = self.p_induced * np.sqrt(np.sqrt(1.0 + v2 * v2 / (4.0 * self.v0**4)) - v2 / (2.0 * self.v0**2))
-        parasite = 0.5 * self.d0 * self.rho * self.solidity * self.area * v2 * v
-        return blade + induced + parasite
+        x = v2 * kx
+        induced = np.hypot(one, x)
+        induced += x
+        np.sqrt(induced, out=induced)
+        out = v * kp
+        out += kb
+        out *= v2
+        out += pb
+        out += pi / induced
+        return out
 
     @cached_property
     def v_min_power(self) -> float:

@@ -7,6 +7,16 @@ finished: it stays where it is, transmits nothing and earns no more reward.
 
 :class:`SecureUavEnv` is the array-level core used by the learner and the
 evaluators; :mod:`uavsec.pz_env` wraps it in PettingZoo's ``ParallelEnv`` API.
+
+Speed: a slot of the default scenario is ~120 numpy calls on arrays of 3-40
+numbers, so the per-call overhead is the cost, not the arithmetic. ``step``
+therefore fuses what it can (one distance table for A2G, A2A and separation;
+dB constants folded into linear factors, :class:`uavsec.channel.FusedGains`),
+uses 0-d / row arrays instead of Python floats, writes the new state into one
+fresh vector that the observation is gathered from, and skips masks while
+every UAV flies. The readable per-equation functions (``channel.user_rates``,
+``fairness.schedule``, ...) stay the reference; ``tests/test_env.py`` checks
+whole episodes against an independent scalar re-implementation.
 """
 from __future__ import annotations
 
@@ -14,11 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import channel, fairness
+from . import channel
 from .config import Config
-from .energy import PropulsionModel, return_energy_threshold
-from .kinematics import eavesdropper_position, kinematic_step, separation_violations
-from .rewards import RewardTerms, reward_terms
+from .energy import PropulsionModel
+from .rewards import RewardKernel, RewardTerms
 from .scenario import Scenario
 
 NUM_SCALARS = 3  # distance to end, speed, energy: the dimension-expanded inputs (model.md sec. 8)
@@ -55,7 +64,14 @@ class SlotRecord:
 
 
 class SecureUavEnv:
-    """Array-level environment. Agents are D1..DM, then J (absent in Ben2)."""
+    """Array-level environment. Agents are D1..DM, then J (absent in Ben2).
+
+    State arrays (``pos``, ``speed``, ``energy``, ``active``, ``rcum``,
+    ``latch``, ``jain``, ``dist_end``, ``eve_pos``) are *replaced* by fresh
+    arrays every slot and never written afterwards, so a :class:`SlotRecord`
+    shares them without copies. To change the state by hand, assign new arrays;
+    do not write into them.
+    """
 
     def __init__(self, cfg: Config, scenario: Scenario):
         s = cfg.scenario
@@ -85,7 +101,88 @@ class SecureUavEnv:
             self.members[m, : idx.size] = idx
         self.pos_dim = 2 * self.num_agents + 2
         self.obs_dim = self.pos_dim + self.max_cluster + NUM_SCALARS
+        self._precompute(sizes)
         self.reset()
+
+    # ------------------------------------------------------------ set-up
+    def _precompute(self, sizes: np.ndarray) -> None:
+        """Index tables and constants of the fused per-slot computation, built once.
+
+        Constants are 0-d or (A,) arrays: numpy is faster with them than with Python floats.
+        """
+        a, m, k, s = self.num_agents, self.num_d, self.num_users, self.s
+        c = self._c = _Constants()
+        c.dt = s.slot_s
+        c.dt_is_one = s.slot_s == 1.0
+        c.max_slots = s.max_slots
+        c.dt0, c.half_dt2 = np.array(s.slot_s), np.array(0.5 * s.slot_s * s.slot_s)
+        c.zero, c.j = np.array(0.0), np.array(1j)
+        c.zero_a, c.v_max = np.zeros(a), np.full(a, s.v_max)
+        c.a_min, c.a_max = np.full(a, s.a_min), np.full(a, s.a_max)
+        c.noise, c.rate_scale = np.array(self.chan.noise_w), np.array(self.chan.rate_scale)
+        c.k_f, c.r_max, c.half_kgp = np.array(s.k_f), np.array(s.r_max), np.array(0.5 * s.k_gp)
+        c.e_0, c.p_per_v = np.array(s.e_0), np.array(self.prop.p_mr / self.prop.v_mr)  # eqn:4.29
+        c.radius, c.tiny = np.array(s.arrival_radius), np.array(5e-324)  # tiny: the smallest double > 0
+        c.ones_a, c.ones_m = np.ones(a), np.ones(m)
+        c.lam_lo, c.lam_hi = np.full((a, 3), -1.0), np.full((a, 3), 1.0)
+        c.lam_shift, c.lam_div = np.tile([1.0, 0.0, 1.0], (a, 1)), np.tile([2.0, 1.0, 2.0], (a, 1))
+        c.lam_scale = np.stack([np.full(a, s.v_max), np.full(a, np.pi), self.p_max], axis=1)
+        c.all_true, c.no_latch = np.ones(a, bool).tobytes(), np.zeros(m, bool).tobytes()
+        self._sizes = sizes.astype(float)
+        self._clusters_full = bool((sizes > 0).all())
+        self._rewards = RewardKernel(self.k, s.slot_s)
+        # receivers of the fused distance table (A, T), positions as complex x + iy:
+        # users 0..K-1, E at K, the UAVs themselves at K+1..K+A (for the separation check)
+        t = k + 1 + a
+        self._tz = np.zeros(t, dtype=complex)
+        self._tz[:k] = self.users[:, 0] + 1j * self.users[:, 1]
+        self._gains = channel.FusedGains(self.chan, np.arange(t) == k)
+        self._end_z = self.end[:, 0] + 1j * self.end[:, 1]
+        # flat indices into the received-power table: D_{c(k)} at U_k, then D_m at E ...
+        self._sig_idx = np.concatenate((self.cluster_of * t + np.arange(k), np.arange(m) * t + k))
+        # ... the total received power at the same receiver, and R_{c(k),E} in the rate vector
+        self._tot_idx = np.concatenate((np.arange(k), np.full(m, k)))
+        self._eve_rate_of_user = k + self.cluster_of
+        # separation check on columns K.. of the distance table: d^2 < D^2, and limit 0 for a UAV's own column
+        self._sep_limit = np.full((a, 1 + a), s.min_distance * s.min_distance)
+        self._sep_limit[np.arange(a), 1 + np.arange(a)] = 0.0
+        self._members_flat = self.members.ravel()
+        self._row_off = np.arange(m) * self.max_cluster
+        # (K + 1, M) membership matrix: per-cluster sums of Rcum and Rcum^2 in one matmul (eqn:4.17)
+        self._member_mat = np.zeros((k + 1, m))
+        self._member_mat[np.arange(k), self.cluster_of] = 1.0
+        start, end = np.asarray(self.scenario.eve_start, float), np.asarray(self.scenario.eve_end, float)
+        delta = end - start
+        self._eve_line = (float(start[0]), float(start[1]), float(delta[0]), float(delta[1]),
+                          float(np.hypot(*delta)), float(s.eve_speed), float(s.slot_s))
+        self._eve_table = [self._eve_at(n) for n in range(s.max_slots + 1)]  # E's path is fixed: look it up
+        self._build_layout()
+
+    def _build_layout(self) -> None:
+        """Layout of the per-slot state vector and the gather that turns it into o[n].
+
+        State vector: [Q of D1..DM, J as x0 y0 x1 y1 ... | E x y | Rcum (K) 0 | Rcum^2 (K) 0 |
+        distance to end (A) | speed (A) | energy (A)]. Each slot writes a fresh one;
+        pos, rcum, speed, ... are views into it.
+        """
+        a, m, k, s = self.num_agents, self.num_d, self.num_users, self.s
+        self._o_r = 2 * a + 2
+        self._o_q = self._o_r + k + 1
+        self._o_d = self._o_q + k + 1
+        self._o_s = self._o_d + a
+        self._o_e = self._o_s + a
+        self._state_len = self._o_e + a
+        idx = np.empty((a, self.obs_dim), dtype=np.intp)
+        scale = np.empty((a, self.obs_dim))
+        p = self.pos_dim
+        idx[:, :p] = np.arange(p)
+        scale[:, :p] = s.area_size
+        idx[:, p: p + self.max_cluster] = self._o_r + k  # the trailing 0 of the Rcum block: J, padding
+        idx[:m, p: p + self.max_cluster] = self._o_r + self.members
+        scale[:, p: p + self.max_cluster] = s.r_max
+        idx[:, -3], idx[:, -2], idx[:, -1] = self._o_d + np.arange(a), self._o_s + np.arange(a), self._o_e + np.arange(a)
+        scale[:, -3], scale[:, -2], scale[:, -1] = s.area_size, s.v_max, s.e_max
+        self._obs_idx, self._obs_scale = idx, scale
 
     # ------------------------------------------------------------ API
     def reset(self) -> np.ndarray:
@@ -101,6 +198,7 @@ class SecureUavEnv:
         self.jain = np.zeros(self.num_d)
         self.dist_end = np.linalg.norm(self.pos - self.end, axis=1)
         self.eve_pos = self.scenario.eve_start.astype(float).copy()
+        self._pos_ref, self._z = self.pos, self.pos.reshape(-1).view(complex)
         return self.observe()
 
     @property
@@ -109,8 +207,12 @@ class SecureUavEnv:
 
     def commands_from_actions(self, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """tanh outputs lambda in [-1, 1]^3 -> (speed, heading, power) (model.md sec. 8)."""
-        lam = np.clip(lam, -1.0, 1.0)
-        return (lam[:, 0] + 1.0) * self.s.v_max / 2.0, lam[:, 1] * np.pi, (lam[:, 2] + 1.0) * self.p_max / 2.0
+        c = self._c
+        cmd = np.minimum(np.maximum(lam, c.lam_lo), c.lam_hi)
+        cmd += c.lam_shift   # all three columns in one go: (lambda + shift) * scale / div, the order of
+        cmd *= c.lam_scale   # (lambda_v + 1) v_max / 2, lambda_phi pi (shift 0, div 1), (lambda_p + 1) P_max / 2
+        cmd /= c.lam_div
+        return cmd[:, 0], cmd[:, 1], cmd[:, 2]
 
     def observe(self) -> np.ndarray:
         """o_m (eqn:4.24) and o_J (eqn:4.25), normalised and padded to one width (A, obs_dim).
@@ -119,74 +221,167 @@ class SecureUavEnv:
         (zero-padded to the largest cluster, zeros for J); distance to end / area;
         speed / v_max; energy / E_max.
         """
-        s = self.s
-        obs = np.zeros((self.num_agents, self.obs_dim))
-        positions = np.concatenate((self.pos.ravel(), self.eve_pos)) / s.area_size
-        obs[:, : self.pos_dim] = positions
-        rc = np.append(self.rcum, 0.0)[self.members] / s.r_max
-        obs[: self.num_d, self.pos_dim: self.pos_dim + self.max_cluster] = rc
-        obs[:, -3] = self.dist_end / s.area_size
-        obs[:, -2] = self.speed / s.v_max
-        obs[:, -1] = self.energy / s.e_max
+        state = np.concatenate((np.ravel(self.pos), self.eve_pos, self.rcum, (0.0,), self.rcum * self.rcum, (0.0,),
+                                self.dist_end, self.speed, self.energy)).astype(float)
+        obs = state.take(self._obs_idx)
+        obs /= self._obs_scale
         return obs
 
+    def _eve_at(self, slot: int) -> tuple[float, float, complex]:
+        """Q_E[n] (model.md sec. 2) as (x, y, x + iy), scalar arithmetic in the order of
+        kinematics.eavesdropper_position."""
+        sx, sy, dx, dy, length, v_e, dt = self._eve_line
+        if length == 0.0:
+            return sx, sy, complex(sx, sy)
+        travelled = min(v_e * (slot * dt), length)
+        x, y = sx + travelled * dx / length, sy + travelled * dy / length
+        return x, y, complex(x, y)
+
     def step(self, speed_cmd: np.ndarray, heading: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, SlotRecord]:
-        """Advance one slot with physical commands (A,) each; returns (o[n], record)."""
-        s, m = self.s, self.num_d
-        self.slot += 1
-        acting = self.active.copy()
-        # --- kinematics (eqn:1, eqn:2) and energy (eqn:4.15)
-        new_pos, new_speed, accel_v = kinematic_step(self.pos, self.speed, np.clip(speed_cmd, 0.0, s.v_max),
-                                                     heading, s.slot_s, s.a_min, s.a_max, s.v_max)
-        self.pos = np.where(acting[:, None], new_pos, self.pos)
-        self.speed = np.where(acting, new_speed, 0.0)
-        prop_power = self.prop.power(self.speed)
-        self.energy = np.where(acting, self.energy - prop_power * s.slot_s, self.energy)
-        accel_v &= acting
-        power = np.where(acting, np.clip(power, 0.0, self.p_max), 0.0)
-        heading = np.where(acting, heading, 0.0)
-        self.eve_pos = eavesdropper_position(self.scenario.eve_start, self.scenario.eve_end, s.eve_speed,
-                                             self.slot * s.slot_s)
-        # --- channel (eqn:4 - eqn:4.11): all A2G links at once, then split D / J
-        to_users = self.pos[:, None, :] - self.users[None, :, :]
-        gain_au = channel.a2g_gain(np.hypot(to_users[..., 0], to_users[..., 1]), self.chan)  # (A, K)
-        to_eve = self.pos - self.eve_pos
-        gain_ae = channel.a2a_gain(np.hypot(to_eve[:, 0], to_eve[:, 1]), self.chan)  # (A,)
-        p_j = power[m] if self.has_jammer else 0.0
-        g_ju = gain_au[m] if self.has_jammer else np.zeros(self.num_users)
-        g_je = gain_ae[m] if self.has_jammer else 0.0
-        r_user = channel.user_rates(power[:m], gain_au[:m], p_j, g_ju, self.chan)
-        r_eve = channel.eavesdropper_rates(power[:m], gain_ae[:m], p_j, g_je, self.chan)
-        sec = channel.secrecy_rates(r_user, r_eve)[self.cluster_of, np.arange(self.num_users)]  # (K,)
+        """Advance one slot with physical commands (A,) each; returns (o[n], record).
+
+        One fused pass: the horizontal distances of every UAV to every user, to
+        E and to every UAV form one (A, K + 1 + A) table, from which the A2G gains
+        (eqn:4 - eqn:4.61), the A2A gains, the user and E rates (eqn:4.9,
+        eqn:4.10) and the separation check (eqn:3) all come.
+        """
+        c, m, k, a = self._c, self.num_d, self.num_users, self.num_agents
+        n = self.slot + 1
+        self.slot = n
+        acting = self.active
+        full = acting.tobytes() == c.all_true  # every UAV flying: no masks needed
+        state = np.zeros(self._state_len)
+        # --- kinematics (eqn:1, eqn:2, C5-C7; model.md sec. 3), positions as x + iy
+        speed0 = self.speed
+        v_cmd = np.minimum(np.maximum(speed_cmd, c.zero_a), c.v_max)
+        wanted = v_cmd - speed0
+        if not c.dt_is_one:
+            wanted /= c.dt0
+        accel = np.minimum(np.maximum(wanted, c.a_min), c.a_max)
+        accel_v = accel != wanted  # clipped <=> outside [a_min, a_max]
+        travel = accel * c.half_dt2
+        travel += speed0 if c.dt_is_one else speed0 * c.dt0
+        z_old = self._z if self.pos is self._pos_ref else np.ascontiguousarray(self.pos, float).reshape(-1).view(complex)
+        z = state[: 2 * a].view(complex)
+        step_z = np.exp(np.multiply(heading, c.j))  # (cos phi, sin phi)
+        step_z *= travel
+        np.add(z_old, step_z, out=z)
+        speed = state[self._o_s: self._o_e]
+        if c.dt_is_one:  # v + a >= 0 exactly here (a >= v_cmd - v >= -v), so only the v_max clip is needed
+            np.add(accel, speed0, out=speed)
+        else:
+            np.multiply(accel, c.dt0, out=speed)
+            speed += speed0
+            np.maximum(speed, c.zero_a, out=speed)
+        np.minimum(speed, c.v_max, out=speed)
+        power = np.minimum(np.maximum(power, c.zero_a), self.p_max)
+        if full:
+            heading = np.array(heading, dtype=float)  # own copy for the record
+        else:
+            inactive = ~acting
+            np.copyto(z, z_old, where=inactive)
+            np.copyto(speed, c.zero, where=inactive)
+            accel_v &= acting
+            np.copyto(power, c.zero, where=inactive)
+            heading = np.where(acting, heading, 0.0)
+        # --- energy (eqn:4.14, eqn:4.15)
+        prop_power = self.prop.power_of(speed)
+        energy = state[self._o_e:]
+        np.subtract(self.energy, prop_power if c.dt_is_one else prop_power * c.dt0, out=energy)
+        if not full:
+            np.copyto(energy, self.energy, where=inactive)
+        ex, ey, ez = self._eve_table[n] if n < len(self._eve_table) else self._eve_at(n)
+        state[2 * a], state[2 * a + 1] = ex, ey
+        # --- channel (eqn:4 - eqn:4.11) on the fused distance table
+        tz = self._tz
+        tz[k] = ez
+        tz[k + 1:] = z
+        received, hh = self._gains(np.abs(np.subtract.outer(z, tz)))  # gains, horizontal^2 (A, T)
+        received *= power[:, None]                                     # received power, W
+        total = np.dot(c.ones_a, received)
+        sig = received.take(self._sig_idx)                             # D_{c(k)} at U_k, then D_m at E
+        interference = total.take(self._tot_idx)
+        interference -= sig
+        interference += c.noise
+        np.divide(sig, interference, out=sig)
+        np.log1p(sig, out=sig)                                         # rates / (B / ln 2)
+        sec_pad = np.empty(k + 1)
+        sec_pad[k] = 0.0
+        sec = sec_pad[:k]
+        np.subtract(sig[:k], sig.take(self._eve_rate_of_user), out=sec)
+        np.maximum(sec, c.zero, out=sec)                               # eqn:4.11, from the cluster's UAV
+        sec *= c.rate_scale
         # --- fairness and scheduling (eqn:4.17 - eqn:4.21)
-        self.latch = fairness.update_latch(self.latch, self.jain, s.k_f)
-        factor = fairness.fairness_factor(self.rcum, self.latch[self.cluster_of], s.r_max, s.k_gp)
-        sched = fairness.schedule(factor * sec if self.fair else sec, self.cluster_of, m, acting[:m])
-        fst = fairness.fair_secrecy_throughput(factor, sec, sched, s.slot_s)
-        st = fairness.total_secrecy_throughput(sec, sched, s.slot_s)
-        served = sched[sched >= 0]
-        user_sched = np.zeros(self.num_users, dtype=bool)
-        user_sched[served] = True
-        self.rcum[served] += sec[served] * s.slot_s
-        self.jain = fairness.jain_index(self.rcum, self.cluster_of, m)
+        latch = self.latch | (self.jain >= c.k_f)
+        f_pad = np.empty(k + 1)
+        f_pad[k] = 0.0
+        factor = f_pad[:k]
+        np.subtract(c.r_max, self.rcum, out=factor)  # eqn:4.18 as tanh((R_max - Rcum) k_gp / 2)
+        factor *= c.half_kgp
+        np.tanh(factor, out=factor)
+        if latch.tobytes() != c.no_latch:
+            np.copyto(factor, 1.0, where=latch.take(self.cluster_of))
+        score = f_pad * sec_pad if self.fair else sec_pad.copy()       # Ben1: max secrecy rate
+        score[k] = -np.inf                                             # the padding of `members` never wins
+        chosen = self._members_flat.take(score.take(self.members).argmax(axis=1) + self._row_off)
+        if full and self._clusters_full:
+            sched = chosen
+        else:  # finished UAVs (and empty clusters) schedule nobody: index K is the zero padding
+            chosen = np.where(acting[:m] & (chosen < k), chosen, k)
+            sched = np.where(chosen < k, chosen, -1)
+        sched_rate = sec_pad.take(chosen)
+        fst = float(np.dot(f_pad.take(chosen), sched_rate)) * c.dt
+        st = float(np.dot(c.ones_m, sched_rate)) * c.dt
+        user_sched = np.zeros(k + 1, dtype=bool)
+        user_sched[chosen] = True
+        rcum_pad = state[self._o_r: self._o_q]
+        rcum_pad[chosen] = sched_rate if c.dt_is_one else sched_rate * c.dt0
+        rcum = rcum_pad[:k]
+        rcum += self.rcum
+        np.multiply(rcum_pad, rcum_pad, out=state[self._o_q: self._o_d])
+        sums = np.dot(state[self._o_r: self._o_d].reshape(2, k + 1), self._member_mat)  # per cluster: x, x^2
+        jain = sums[0]
+        jain *= jain
+        denom = sums[1] * self._sizes
+        np.maximum(denom, c.tiny, out=denom)                           # 0 / 5e-324 = 0: f_m = 0 while all x = 0
+        jain /= denom                                                  # f_m[n] (eqn:4.17's f^)
         # --- rewards (eqn:4.27 - eqn:4.35)
-        dist_prev = self.dist_end
-        self.dist_end = np.linalg.norm(self.pos - self.end, axis=1)
-        returning = self.energy <= return_energy_threshold(self.prop, self.dist_end, s.e_0)
-        finished = acting & ((self.energy <= 0.0) | (self.slot >= s.max_slots))
-        arrived = self.dist_end <= s.arrival_radius
-        nodes = np.vstack((self.pos, self.eve_pos))
-        dist_v = separation_violations(nodes, np.append(acting, True), s.min_distance)[:-1]
-        terms = reward_terms(self.k, prop_power, s.slot_s, returning, dist_prev - self.dist_end, self.dist_end,
-                             finished, arrived, st if not self.fair else fst, accel_v, dist_v)
-        reward = np.where(acting, terms.total(), 0.0)
-        self.active = acting & ~finished
-        rec = SlotRecord(
-            slot=self.slot, pos=self.pos.copy(), eve_pos=self.eve_pos.copy(), speed=self.speed.copy(),
-            heading=heading, power=power, energy=self.energy.copy(), accel_violation=accel_v,
-            distance_violation=dist_v, acting=acting, scheduled=sched,
-            scheduled_rate=np.where(sched >= 0, sec[np.maximum(sched, 0)], 0.0), jain=self.jain.copy(),
-            latch=self.latch.copy(), user_secrecy=sec, user_factor=factor, user_rcum=self.rcum.copy(),
-            user_scheduled=user_sched, fst=fst, secrecy_throughput=st, reward=reward, terms=terms,
-            finished=finished, arrived=arrived)
-        return self.observe(), rec
+        dist = state[self._o_d: self._o_s]
+        np.abs(np.subtract(z, self._end_z), out=dist)
+        threshold = dist * c.p_per_v                                   # E_min (eqn:4.29)
+        threshold += c.e_0
+        returning = energy <= threshold
+        if n >= c.max_slots:
+            finished = acting.copy()
+        else:
+            finished = energy <= c.zero
+            if not full:
+                finished &= acting
+        arrived = dist <= c.radius
+        close = np.less(hh[:, k:], self._sep_limit)                    # to E and to the other UAVs (eqn:3)
+        if not full:
+            close &= acting[:, None]
+            close[:, 1:] &= acting
+        dist_v = np.logical_or.reduce(close, axis=1)
+        terms, reward = self._rewards.terms_and_total(prop_power, returning, self.dist_end - dist, dist, finished,
+                                                      arrived, fst if self.fair else st, accel_v, dist_v)
+        if full:
+            self.active = ~finished
+        else:
+            reward = np.where(acting, reward, 0.0)
+            self.active = acting & ~finished
+        pos = state[: 2 * a].reshape(a, 2)
+        eve_pos = state[2 * a: 2 * a + 2]
+        self.pos, self.speed, self.energy, self.eve_pos = pos, speed, energy, eve_pos
+        self.rcum, self.latch, self.jain, self.dist_end = rcum, latch, jain, dist
+        self._pos_ref, self._z = pos, z
+        obs = state.take(self._obs_idx)
+        obs /= self._obs_scale
+        # positional in field order (faster than keywords; tests/test_env.py checks the order)
+        rec = SlotRecord(n, pos, eve_pos, speed, heading, power, energy, accel_v, dist_v, acting, sched, sched_rate,
+                         jain, latch, sec, factor, rcum, user_sched[:k], fst, st, reward, terms, finished, arrived)
+        return obs, rec
+
+
+class _Constants:
+    """Per-environment constants of the hot path (plain attributes)."""

@@ -26,9 +26,14 @@ def update_latch(latch: np.ndarray, jain_prev: np.ndarray, k_f: float) -> np.nda
 
 
 def fairness_factor(rcum_prev: np.ndarray, latch_of_user: np.ndarray, r_max: float, k_gp: float) -> np.ndarray:
-    """I_{m,u}[n] = 1 if the cluster's latch is set, else 2 / (1 + e^{(Rcum - R_max) k_gp}) - 1 (eqn:4.18)."""
-    x = np.clip((rcum_prev - r_max) * k_gp, -700.0, 700.0)
-    return np.where(latch_of_user, 1.0, 2.0 / (1.0 + np.exp(x)) - 1.0)
+    """I_{m,u}[n] = 1 if the cluster's latch is set, else 2 / (1 + e^{(Rcum - R_max) k_gp}) - 1 (eqn:4.18).
+
+    Evaluated as tanh((R_max - Rcum) k_gp / 2), the same function, which cannot overflow.
+    """
+    f = np.subtract(r_max, rcum_prev, dtype=float)
+    f *= 0.5 * k_gp
+    np.tanh(f, out=f)
+    return np.where(latch_of_user, 1.0, f)
 
 
 def schedule(score: np.ndarray, cluster_of: np.ndarray, num_clusters: int, active: np.ndarray) -> np.ndarray:
