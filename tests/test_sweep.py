@@ -1,0 +1,310 @@
+"""`uavsec sweep`: trial expansion and names, sweep.json bookkeeping, summary/aggregate numbers,
+resuming on the local pool, and the Ray backend on a 2-CPU local Ray."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from uavsec import sweep as sw
+from uavsec.errors import ConfigError, UavsecError
+
+UAVSEC = [sys.executable, "-m", "uavsec.cli.main"]
+TINY = ["train.batch_size=32", "train.buffer_size=1000", "scenario.max_slots=15"]
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*UAVSEC, *args], capture_output=True, text=True)
+
+
+# ---------------------------------------------------------------- parsing and expansion
+
+def test_parse_seeds() -> None:
+    assert sw.parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert sw.parse_seeds("0,2,5") == [0, 2, 5]
+    assert sw.parse_seeds("0-2, 7") == [0, 1, 2, 7]
+    assert sw.parse_seeds("3") == [3]
+    for bad, why in [("x", "0-4 or 0,2,5"), ("4-0", "backwards"), ("1,0-2", "twice"), ("-1", "0-4"), ("", "0-4")]:
+        with pytest.raises(ConfigError, match=why):
+            sw.parse_seeds(bad)
+
+
+def test_parse_grid_values_and_errors() -> None:
+    g = sw.parse_grid("scenario.jammer_max_power=0.1,0.3,0.5")
+    assert (g.key, g.raw, g.values) == ("scenario.jammer_max_power", ["0.1", "0.3", "0.5"], [0.1, 0.3, 0.5])
+    # commas inside brackets and quotes belong to the value
+    assert sw.parse_grid("scenario.eve_start=[0,300], [0, 100]").values == [[0, 300], [0, 100]]
+    assert sw.parse_grid('scenario.user_layout=random,"explicit"').values == ["random", "explicit"]
+    for bad, why in [("scenario.jammer_max_power=0.1,abc", "value abc: expected a number"),
+                     ("scenario.jamer_max_power=1", "unknown key"), ("seed=0,1", "use --seeds"),
+                     ("scenario.num_users=10,10", "given twice"), ("scenario.num_users", "KEY=V1,V2"),
+                     ("scenario.num_users=10,", "empty value")]:
+        with pytest.raises(ConfigError, match=why):
+            sw.parse_grid(bad)
+
+
+def test_trial_expansion_names_and_precedence() -> None:
+    spec = sw.SweepSpec.build("sctpd,ben2", "0-1", ["scenario.jammer_max_power=0.1,0.3,0.5",
+                                                    'scenario.user_layout="random",explicit'],
+                              ["scenario.jammer_max_power=0.9", "train.episodes=7"], profile="quick")
+    trials = spec.trials()
+    assert len(trials) == 2 * 2 * 3 * 2
+    names = [t.name for t in trials]
+    assert names[0] == "sctpd-s0-jammer_max_power=0.1-user_layout=random"
+    assert names[1] == "sctpd-s0-jammer_max_power=0.1-user_layout=explicit"
+    assert names[-1] == "ben2-s1-jammer_max_power=0.5-user_layout=explicit"
+    assert len(set(names)) == len(names)
+    t = next(t for t in trials if t.name == "ben2-s1-jammer_max_power=0.3-user_layout=random")
+    assert (t.scheme, t.seed) == ("ben2", 1)
+    assert t.grid == {"scenario.jammer_max_power": 0.3, "scenario.user_layout": "random"}
+    cfg = spec.config_of(t)
+    # grid beats --set, the profile beats --set train.episodes (as in `uavsec train`)
+    assert (cfg.scheme, cfg.seed, cfg.scenario.jammer_max_power, cfg.scenario.user_layout) == ("ben2", 1, 0.3, "random")
+    from uavsec.train import PROFILES
+
+    assert cfg.train.episodes == PROFILES["quick"]["episodes"] == t.episodes != 7
+    # --episodes beats the profile
+    assert sw.SweepSpec.build("sctpd", "0", profile="quick", episodes=3).trials()[0].episodes == 3
+    assert [t.name for t in sw.SweepSpec.build("ben1", "4").trials()] == ["ben1-s4"]
+
+
+def test_trial_configs_checked_up_front() -> None:
+    with pytest.raises(ConfigError, match=r"trial sctpd-s0-num_uavs=4: scenario\.uav_start: 2 positions"):
+        sw.SweepSpec.build("sctpd", "0", ["scenario.num_uavs=2,4"])
+    ok = sw.SweepSpec.build("sctpd", "0", ["scenario.num_uavs=1,6", "scenario.num_users=10,60"],
+                            ['scenario.uav_layout="line"', 'scenario.user_layout="random"'])
+    assert [sw.SweepSpec.config_of(ok, t).scenario.num_uavs for t in ok.trials()] == [1, 1, 6, 6]
+    with pytest.raises(ConfigError, match="--schemes"):
+        sw.SweepSpec.build("sctpd,ben3", "0")
+    with pytest.raises(ConfigError, match="--grid scenario.num_users: given twice"):
+        sw.SweepSpec.build("sctpd", "0", ["scenario.num_users=10", "scenario.num_users=20"])
+
+
+def test_spec_round_trip_and_difference() -> None:
+    a = sw.SweepSpec.build("sctpd,ben2", "0-1", ["scenario.jammer_max_power=0.1,0.3"], TINY, episodes=2)
+    b = sw.SweepSpec.from_json(json.loads(json.dumps(a.to_json())))
+    assert a.difference(b) is None and [t.name for t in b.trials()] == [t.name for t in a.trials()]
+    c = sw.SweepSpec.build("sctpd,ben2", "0-1", ["scenario.jammer_max_power=0.1,0.5"], TINY, episodes=2)
+    msg = c.difference(a)
+    assert msg.startswith("grid: --grid scenario.jammer_max_power=0.1,0.5 here vs --grid scenario.jammer_max_power=0.1,0.3")
+    assert "seeds: 0 here vs 0,1" in sw.SweepSpec.build("sctpd,ben2", "0").difference(sw.SweepSpec.build("sctpd,ben2", "0-1"))
+
+
+# ---------------------------------------------------------------- summary and aggregate
+
+def test_aggregate_against_hand_computed_t_interval() -> None:
+    rows = [{"scheme": "sctpd", "p": 0.1, "x": v} for v in (1.0, 2.0, 3.0, 4.0)]
+    rows += [{"scheme": "ben2", "p": 0.1, "x": 5.0}, {"scheme": "sctpd", "p": 0.3, "x": 2.0},
+             {"scheme": "sctpd", "p": 0.3, "x": 6.0}, {"scheme": "sctpd", "p": 0.3, "x": None}]
+    agg = sw.aggregate(rows, ["scheme", "p"], ["x"])
+    assert [(r["scheme"], r["p"], r["n"], r["x_n"]) for r in agg] == [("sctpd", 0.1, 4, 4), ("ben2", 0.1, 1, 1),
+                                                                        ("sctpd", 0.3, 3, 2)]
+    a, b, c = agg
+    # n = 4: mean 2.5, s = sqrt(5/3), t_{0.975,3} = 3.182446305 (Student-t table)
+    assert a["x_mean"] == pytest.approx(2.5)
+    assert a["x_std"] == pytest.approx(math.sqrt(5.0 / 3.0))
+    assert a["x_ci95"] == pytest.approx(3.182446305 * math.sqrt(5.0 / 3.0) / 2.0, rel=1e-8)
+    # n = 1: no spread
+    assert (b["x_mean"], b["x_std"], b["x_ci95"]) == (5.0, None, None)
+    # n = 2: mean 4, s = 2*sqrt(2), t_{0.975,1} = 12.70620474
+    assert c["x_ci95"] == pytest.approx(12.70620474 * 2 * math.sqrt(2) / math.sqrt(2), rel=1e-8)
+
+
+def _fake_run(run: Path, fst: list[float], eval_fst: float | None) -> None:
+    """A run folder with hand-made metrics.csv (and eval/summary.json)."""
+    run.mkdir(parents=True)
+    cols = ["episode", "fst_mbit", "avg_cum_secrecy_mbit", "avg_fairness", "avg_speed"]
+    lines = [",".join(cols)] + [f"{i + 1},{v},{2 * v},{v / 100},{10 + v}" for i, v in enumerate(fst)]
+    (run / "metrics.csv").write_text("\n".join(lines) + "\n")
+    if eval_fst is not None:
+        (run / "eval").mkdir()
+        (run / "eval" / "summary.json").write_text(json.dumps(
+            {"fst_mbit": eval_fst, "total_secrecy_mbit": eval_fst + 1, "avg_fairness": 0.5}))
+
+
+def test_summary_and_aggregate_files_from_hand_made_runs(tmp_path: Path) -> None:
+    spec = sw.SweepSpec.build("sctpd", "0-2", ["scenario.jammer_max_power=0.1"], episodes=20)
+    trials = spec.trials()
+    # 20 episodes -> the last 2 count; 25 -> the last ceil(2.5) = 3; 1 -> that one
+    _fake_run(tmp_path / trials[0].name, [float(i) for i in range(1, 21)], 100.0)
+    _fake_run(tmp_path / trials[1].name, [float(i) for i in range(1, 26)], 110.0)
+    _fake_run(tmp_path / trials[2].name, [7.0], None)
+    trials[0].status = trials[1].status = "done"
+    trials[2].status = "failed"
+    sw.write_sweep_file(tmp_path, spec, trials, {})
+    sw.summarize(tmp_path)
+    summary = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    assert [r["trial"] for r in summary] == [t.name for t in trials]
+    assert summary[0]["scenario.jammer_max_power"] == "0.1" and summary[0]["seed"] == "0"
+    got = [float(r["train_fst_mbit"]) for r in summary]
+    assert got == [19.5, 24.0, 7.0]
+    assert float(summary[1]["train_avg_cum_secrecy_mbit"]) == 48.0
+    assert float(summary[1]["train_avg_fairness"]) == pytest.approx(0.24)
+    assert float(summary[1]["train_avg_speed"]) == 34.0
+    assert [r["eval_fst_mbit"] for r in summary] == ["100.0", "110.0", ""]
+    assert summary[0]["eval_total_secrecy_mbit"] == "101.0" and summary[2]["episodes"] == "1"
+    agg = list(csv.DictReader((tmp_path / "aggregate.csv").open()))
+    assert len(agg) == 1 and agg[0]["n"] == "2"  # the failed trial is not aggregated
+    assert float(agg[0]["eval_fst_mbit_mean"]) == 105.0
+    assert float(agg[0]["eval_fst_mbit_std"]) == pytest.approx(math.sqrt(50.0))
+    assert float(agg[0]["eval_fst_mbit_ci95"]) == pytest.approx(12.70620474 * math.sqrt(50.0) / math.sqrt(2))
+    assert float(agg[0]["train_fst_mbit_mean"]) == 21.75
+    # the CLI writes the same files and prints a table
+    (tmp_path / "summary.csv").unlink()
+    res = run_cli("sweep", "--summary", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "2 of 3 trial(s) done" in res.stdout and "105.0 +- " in res.stdout
+    assert (tmp_path / "summary.csv").exists()
+
+
+def test_bad_metrics_and_missing_sweep_are_one_line(tmp_path: Path) -> None:
+    res = run_cli("sweep", "--summary", str(tmp_path))
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "sweep.json: not found" in res.stderr
+    spec = sw.SweepSpec.build("sctpd", "0", episodes=2)
+    trials = spec.trials()
+    _fake_run(tmp_path / trials[0].name, [1.0, 2.0], None)
+    (tmp_path / trials[0].name / "metrics.csv").write_text("episode,fst_mbit\n1,oops\n")
+    sw.write_sweep_file(tmp_path, spec, trials, {})
+    with pytest.raises(UavsecError, match=r"metrics.csv: row 2 column fst_mbit"):
+        sw.summarize(tmp_path)
+    res = run_cli("sweep", "--seeds", "3-1", "--out", str(tmp_path / "new"))
+    assert res.returncode == 2 and res.stderr.strip() == "error: --seeds: range 3-1 runs backwards (write 1-3)"
+    assert not (tmp_path / "new").exists()
+
+
+# ---------------------------------------------------------------- sweep.json bookkeeping (no training)
+
+def _touch(path: Path, mtime: float) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"x")
+    os.utime(path, (mtime, mtime))
+
+
+def test_trial_state_and_status_recovery(tmp_path: Path) -> None:
+    spec = sw.SweepSpec.build("sctpd", "0-3", episodes=2)
+    t0, t1, t2, t3 = spec.trials()
+    # t0: finished and evaluated; t1: finished, evaluation older than the policy; t2: checkpoint only; t3: nothing
+    for name in ("policy.pt", "eval/summary.json", "eval/episode.mcap"):
+        _touch(tmp_path / t0.name / name, 2000.0)
+    _touch(tmp_path / t1.name / "policy.pt", 3000.0)
+    _touch(tmp_path / t1.name / "eval/summary.json", 1000.0)
+    _touch(tmp_path / t1.name / "eval/episode.mcap", 1000.0)
+    _touch(tmp_path / t2.name / "checkpoint.pt", 1000.0)
+    states = [sw.trial_state(tmp_path / t.name) for t in (t0, t1, t2, t3)]
+    assert states == ["done", "evaluate", "resume", "fresh"]
+    # sweep.json said: t0 running (parent killed), t1 done (but its eval is stale), t2 failed
+    t0.status, t1.status, t2.status, t2.error, t2.attempts = "running", "done", "failed", "boom", 1
+    sw.write_sweep_file(tmp_path, spec, [t0, t1, t2, t3], {})
+    got = sw._prepare_dir(tmp_path, spec, force=False)
+    assert [(t.status, t.attempts) for t in got] == [("done", 0), ("pending", 0), ("failed", 1), ("pending", 0)]
+    # another command on this directory: one line, nothing touched
+    other = sw.SweepSpec.build("sctpd", "0-3", ["scenario.jammer_max_power=0.1,0.5"], episodes=2)
+    with pytest.raises(UavsecError, match=r"holds a different sweep \(grid: --grid scenario.jammer_max_power=0.1,0.5 "
+                                          r"here vs \(none\) in sweep.json\).*--force"):
+        sw._prepare_dir(tmp_path, other, force=False)
+    assert (tmp_path / t0.name / "policy.pt").exists()
+    # --force starts over: the old trials' folders go
+    sw._prepare_dir(tmp_path, other, force=True)
+    assert not (tmp_path / t0.name).exists() and not (tmp_path / "sweep.json").exists()
+
+
+def test_non_sweep_directory_refused(tmp_path: Path) -> None:
+    (tmp_path / "something").write_text("x")
+    spec = sw.SweepSpec.build("sctpd", "0", episodes=2)
+    _touch(tmp_path / "sctpd-s0" / "checkpoint.pt", 1000.0)  # someone else's run where our trial would go
+    with pytest.raises(UavsecError, match="is not a sweep"):
+        sw._prepare_dir(tmp_path, spec, force=False)
+    # --force: that folder is replaced (never resumed from a foreign checkpoint), other files stay
+    assert [t.status for t in sw._prepare_dir(tmp_path, spec, force=True)] == ["pending"]
+    assert not (tmp_path / "sctpd-s0").exists() and (tmp_path / "something").exists()
+
+
+def test_ray_missing_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail
+    with pytest.raises(UavsecError) as exc:
+        sw.make_backend("ray", 2, None)
+    assert str(exc.value) == "the ray backend needs `pip install 'uavsec[ray]'`"
+    with pytest.raises(ConfigError, match="--address: only with --backend ray"):
+        sw.make_backend("local", 2, "auto")
+
+
+# ---------------------------------------------------------------- real trials
+
+def _tiny_spec() -> sw.SweepSpec:
+    return sw.SweepSpec.build("sctpd,ben2", "0", [], TINY, episodes=2)
+
+
+def _run_layout_ok(run: Path) -> None:
+    for name in ("config.toml", "clusters.json", "metrics.csv", "checkpoint.pt", "policy.pt",
+                 "eval/summary.json", "eval/episode.mcap"):
+        assert (run / name).exists(), name
+    assert len((run / "metrics.csv").read_text().splitlines()) == 3  # header + 2 episodes
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2-trial local sweep whose first trial was interrupted after 1 of 2 episodes beforehand."""
+    from uavsec.train import train
+
+    out = tmp_path_factory.mktemp("sweep")
+    spec = _tiny_spec()
+    trials = spec.trials()
+    first = trials[0]
+    # as if the parent was killed while the first trial was running: sweep.json says running, 1 of 2 episodes done
+    first.status, first.attempts = "running", 1
+    sw.write_sweep_file(out, spec, trials, {})
+    train(spec.config_of(first), out / first.name, progress=False, stop_after=1)
+    assert not (out / first.name / "policy.pt").exists()
+    pre = {"clusters": (out / first.name / "clusters.json").stat().st_mtime_ns,
+           "row1": (out / first.name / "metrics.csv").read_text().splitlines()[1]}
+    result = sw.run_sweep(spec, out, workers=2, progress=False)
+    assert [t.status for t in result.trials] == ["done", "done"], [t.error for t in result.trials]
+    (out.parent / f"{out.name}-pre.json").write_text(json.dumps(pre))
+    return out
+
+
+@pytest.mark.slow
+def test_local_sweep_resumes_and_skips(local_sweep: Path) -> None:
+    out = local_sweep
+    pre = json.loads((out.parent / f"{out.name}-pre.json").read_text())
+    first, second = [t.name for t in _tiny_spec().trials()]
+    # the interrupted trial was resumed from its checkpoint, not restarted
+    assert (out / first / "clusters.json").stat().st_mtime_ns == pre["clusters"]
+    assert (out / first / "metrics.csv").read_text().splitlines()[1] == pre["row1"]
+    for name in (first, second):
+        _run_layout_ok(out / name)
+    data = json.loads((out / "sweep.json").read_text())
+    assert [(t["name"], t["status"], t["attempts"], t["episodes_done"]) for t in data["trials"]] == \
+        [(first, "done", 2, 2), (second, "done", 1, 2)]
+    assert all(t["eval"]["fst_mbit"] > 0 and t["train_s"] > 0 for t in data["trials"])
+    summary = list(csv.DictReader((out / "summary.csv").open()))
+    ev = json.loads((out / first / "eval" / "summary.json").read_text())
+    assert float(summary[0]["eval_fst_mbit"]) == ev["fst_mbit"]
+    # the same sweep again: nothing is retrained or re-evaluated
+    stamps = {p: p.stat().st_mtime_ns for n in (first, second) for p in
+              (out / n / "policy.pt", out / n / "metrics.csv", out / n / "eval" / "summary.json")}
+    result = sw.run_sweep(_tiny_spec(), out, workers=2, progress=False)
+    assert [t.status for t in result.trials] == ["done", "done"]
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert [t["attempts"] for t in json.loads((out / "sweep.json").read_text())["trials"]] == [2, 1]
+
+
+@pytest.mark.slow
+def test_ray_backend_two_tiny_trials(local_sweep: Path, tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason="ray is not installed (pip install 'uavsec[ray]')")
+    result = sw.run_sweep(_tiny_spec(), tmp_path, backend="ray", workers=2, progress=False)
+    assert [t.status for t in result.trials] == ["done", "done"], [t.error for t in result.trials]
+    for t in result.trials:
+        _run_layout_ok(tmp_path / t.name)
+        # same configuration, same seed, one thread: the same numbers as on the local pool
+        local = json.loads((local_sweep / t.name / "eval" / "summary.json").read_text())
+        assert t.eval["fst_mbit"] == local["fst_mbit"]
+    import ray
+
+    assert not ray.is_initialized()  # the local Ray started for the sweep is shut down
