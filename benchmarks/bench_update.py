@@ -4,14 +4,16 @@ Run:  .venv/bin/python benchmarks/bench_update.py [--threads 1 2] [--repeats 40]
 
 (a) ``RefMADDPG``: what typical public MADDPG code does -- one ``nn.Module``
     actor and critic (+ targets) per agent, one default ``torch.optim.Adam``
-    per network, a Python loop over agents, per-parameter soft updates. It
-    computes the same update as (b) (checked below before timing).
+    per network, a Python loop over agents in which each agent's critic update
+    computes all agents' target actions, per-parameter soft updates. It
+    computes the same update as (b) (checked below before timing). (a') is the
+    same with the target actions computed once per update.
 (b) ``uavsec.learner.MADDPG.update``.
 (c) a chain of ``torch.mm`` with exactly the matrix shapes the update needs
     (forward, input-gradient and weight-gradient products of every layer, every
     agent, every pass), i.e. the update's FLOPs with no other work.
 
-All three are timed interleaved (a, b, c, a, b, c, ...) on the same
+All are timed interleaved (a, a', b, c, a, a', b, c, ...) on the same
 pre-sampled minibatches; the median over repeats after warm-up is reported.
 Paper sizes: A = 3 agents, obs_dim = 16, act 3, batch 512, hidden 256-128-64.
 """

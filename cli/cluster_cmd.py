@@ -5,6 +5,7 @@ from pathlib import Path
 
 import click
 
+from uavsec.atomic import check_folder
 from uavsec.clustering import save_clustering
 from uavsec.scenario import build_scenario
 
@@ -22,6 +23,7 @@ def command(config_path: str | None, overrides: tuple[str, ...], seed: int | Non
     Writes OUT/clusters.json (users, cluster of each, centroids, UAV of each
     cluster) and OUT/layout.png + .pdf (users coloured by cluster, UAV starts, E's path).
     """
+    check_folder(out_dir, "the clustering")  # before K-means: a bad --out fails fast, nothing written
     cfg = resolve_config(config_path, overrides, seed=seed)
     scenario = build_scenario(cfg)
     out = Path(out_dir)

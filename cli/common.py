@@ -4,8 +4,9 @@ from __future__ import annotations
 from typing import Any, Callable
 
 import click
+from click.core import ParameterSource
 
-from uavsec.config import Config, load_config
+from uavsec.config import Config, load_config, parse_set, read_toml
 
 
 def config_options(func: Callable) -> Callable:
@@ -17,9 +18,32 @@ def config_options(func: Callable) -> Callable:
     return func
 
 
+def _defaulted(name: str) -> bool:
+    """Whether option ``name`` of the running command was left at its default (not typed by the user)."""
+    ctx = click.get_current_context(silent=True)
+    if ctx is None or name not in ctx.params:
+        return False
+    return ctx.get_parameter_source(name) in (ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP)
+
+
+def _given_top_level(config_path: str | None, overrides: tuple[str, ...]) -> set[str]:
+    """Top-level fields (scheme, seed, ...) that the config file or a --set override sets."""
+    keys = {parse_set(e)[0][0] for e in overrides if "=" in e}
+    if config_path is not None:
+        keys |= set(read_toml(config_path, "config file"))
+    return keys
+
+
 def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed: Any) -> Config:
-    """Load the configuration; ``fixed`` sets top-level fields given as their own options (scheme, seed)."""
-    extra = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in fixed.items() if v is not None]
+    """Load the configuration; ``fixed`` sets top-level fields given as their own options (scheme, seed).
+
+    Precedence: an option the user typed > --set > the config file > the option's default. An
+    option left at its default (e.g. ``--scheme`` = sctpd) therefore never overrides a scheme
+    given with --set or in the config file.
+    """
+    given = _given_top_level(config_path, overrides) if any(_defaulted(k) for k in fixed) else set()
+    fixed = {k: v for k, v in fixed.items() if v is not None and not (_defaulted(k) and k in given)}
+    extra = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in fixed.items()]
     extra = [e.replace("'", '"') for e in extra]
     return load_config(config_path, list(overrides) + extra)
 

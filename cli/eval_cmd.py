@@ -87,8 +87,8 @@ def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | N
     if not (run / "config.toml").exists():
         from uavsec.errors import InputFileError
 
-        raise InputFileError(f"no {bench} run in {run}/: run `uavsec train --scheme {bench}`"
-                             + (f" --out {run}" if run_dir else ""))
+        hint = f"uavsec train --scheme {bench}" + (f" --out {run}" if run_dir else "")
+        raise InputFileError(f"no {bench} run in {run}/: run `{hint}`")
     out = Path(out_dir) if out_dir else run / "eval"
     summary = evaluate_run(run, out, scheme=bench, force=True if out_dir is None else force)
     echo_path("episode log", out / "episode.mcap")

@@ -5,9 +5,11 @@ Errors caused by input print one line and exit with code 2; ``--debug`` or
 """
 from __future__ import annotations
 
+import difflib
 import importlib
 import os
 import sys
+import warnings
 
 import click
 
@@ -48,6 +50,15 @@ class LazyGroup(click.Group):
             return None
         return importlib.import_module(f"uavsec.cli.{COMMANDS[name]}").command
 
+    def resolve_command(self, ctx: click.Context, args: list[str]) -> tuple:
+        name = args[0] if args else ""
+        if name and not name.startswith("-") and self.get_command(ctx, name) is None:
+            close = difflib.get_close_matches(name, self.list_commands(ctx), n=1, cutoff=0.5)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise click.UsageError(f"no such command {name!r}{hint}; commands: {', '.join(self.list_commands(ctx))}",
+                                   ctx)
+        return super().resolve_command(ctx, args)
+
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = [(name, SUMMARIES[name]) for name in self.list_commands(ctx)]
         if rows:
@@ -76,24 +87,58 @@ def cli(ctx: click.Context, debug: bool) -> None:
         os.environ["UAVSEC_DEBUG"] = "1"
 
 
+def _one_line(text: str) -> str:
+    """Several problems (e.g. a config with two bad values) still make one line."""
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
+def _usage_line(exc: click.ClickException) -> str:
+    """Click's usage error (bad choice, bad int, unknown option) as one line with a pointer to --help."""
+    msg = exc.format_message().rstrip(".")
+    ctx = getattr(exc, "ctx", None)
+    return f"{msg} (see `{ctx.command_path} --help`)" if ctx is not None else msg
+
+
+def _os_error_line(exc: OSError) -> str:
+    """A refused path as one line; 'a file where a folder should be' names that file."""
+    from uavsec.atomic import file_in_the_way
+
+    if exc.filename and isinstance(exc, (NotADirectoryError, FileExistsError)):
+        blocker = file_in_the_way(exc.filename)
+        if blocker is not None:
+            return f"{blocker}: is a file, but a folder is needed here ({exc.filename})"
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc.__class__.__name__}"
+
+
 def main() -> None:
-    """Console-script entry point with the one-line error contract."""
+    """Console-script entry point with the one-line error contract: ``error: ...`` on stderr, exit 2."""
+    if not os.environ.get("UAVSEC_DEBUG"):
+        # overflow/invalid-value warnings are symptoms the NaN/inf checks turn into one error line
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module="numpy")
     try:
         cli.main(standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
+        if os.environ.get("UAVSEC_DEBUG"):
+            raise
+        click.echo(f"error: {_one_line(_usage_line(exc))}", err=True)
+        sys.exit(2)  # click uses 1 for some input errors (a FileError); bad input is 2 everywhere
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except UavsecError as exc:
         if os.environ.get("UAVSEC_DEBUG"):
             raise
-        for line in str(exc).splitlines() or [exc.__class__.__name__]:
-            click.echo(f"error: {line}", err=True)
+        click.echo(f"error: {_one_line(str(exc)) or exc.__class__.__name__}", err=True)
         sys.exit(exc.exit_code)
+    except OSError as exc:
+        # the file system refused a path the user gave (a file where a folder should be, no space, ...)
+        if os.environ.get("UAVSEC_DEBUG") or exc.errno is None:
+            raise
+        click.echo(f"error: {_os_error_line(exc)}", err=True)
+        sys.exit(2)
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         sys.exit(130)

@@ -11,9 +11,9 @@ SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
 
 
 @click.command("train")
-@click.option("--scheme", "--bench", "scheme", type=SCHEME, default="sctpd", show_default=True,
+@click.option("--scheme", "--bench", "scheme", type=SCHEME, default=None,
               help="sctpd (fair scheduling + jammer), ben1 (max-rate scheduling, reward on total secrecy "
-                   "throughput), ben2 (fair scheduling, no jammer).")
+                   "throughput), ben2 (fair scheduling, no jammer). Default: the config's scheme (sctpd).")
 @click.option("--episodes", type=int, default=None, help="Training episodes (overrides the profile).")
 @click.option("--seed", type=int, default=None, help="Seed of clustering, networks, noise and replay (default 0).")
 @click.option("--profile", type=click.Choice(list(PROFILES)), default=None,
@@ -27,7 +27,7 @@ SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
 @click.option("--device", default=None, help="cpu (default) or cuda.")
 @click.option("--threads", type=int, default=None, help="torch threads (0 = all cores).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def command(scheme: str, episodes: int | None, seed: int | None, profile: str | None, config_path: str | None,
+def command(scheme: str | None, episodes: int | None, seed: int | None, profile: str | None, config_path: str | None,
             overrides: tuple[str, ...], out_dir: str | None, resume: bool, force: bool, device: str | None,
             threads: int | None, quiet: bool) -> None:
     """Train the agents of one scheme (MADDPG with dimension expansion, paper hyper-parameters).
@@ -46,6 +46,9 @@ def command(scheme: str, episodes: int | None, seed: int | None, profile: str | 
         from uavsec.config import validate
 
         validate(cfg)
-    run = train(cfg, out_dir or default_run_dir(scheme), resume=resume, force=force, progress=not quiet)
+    run = train(cfg, out_dir or default_run_dir(cfg.scheme), resume=resume, force=force, progress=not quiet)
     echo_path("run", run)
     echo_path("metrics", run / "metrics.csv")
+    if not (run / "policy.pt").exists():  # stopped by Ctrl-C after a checkpoint
+        click.echo(f"stopped early; continue with `uavsec train --resume --scheme {cfg.scheme} --out {run}`", err=True)
+        raise SystemExit(130)

@@ -20,10 +20,33 @@ def _umask() -> int:
     return mask
 
 
+def file_in_the_way(path: str | Path) -> Path | None:
+    """The first of ``path``'s ancestors (or ``path`` itself) that exists but is not a folder."""
+    path = Path(path)
+    for p in reversed([path, *path.parents]):
+        if p.exists() and not p.is_dir():
+            return p
+    return None
+
+
+def check_folder(path: str | Path, purpose: str = "") -> None:
+    """Refuse (one UavsecError line) a folder that cannot be created or written, before anything is written.
+
+    Creates nothing: a missing folder is fine when its nearest existing ancestor is writable.
+    """
+    path = Path(path)
+    for_what = f" for {purpose}" if purpose else ""
+    blocker = file_in_the_way(path)
+    if blocker is not None:
+        raise UavsecError(f"{blocker}: is a file, but a folder is needed here{for_what} ({path})")
+    existing = next(p for p in [path, *path.parents] if p.exists())
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UavsecError(f"{existing}: folder is not writable{for_what}")
+
+
 def _check_parent(path: Path) -> None:
     parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise UavsecError(f"{parent}: is a file, but a folder is needed here for {path.name}")
+    check_folder(parent, path.name)
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

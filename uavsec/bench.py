@@ -12,7 +12,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from .atomic import write_text_atomic
 from .config import SCHEMES
@@ -32,9 +31,10 @@ def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Policy:
         raise InputFileError(f"{files.policy}: missing; the run has not finished "
                              f"(continue it with `uavsec train --resume --out {files.root} --scheme {env.cfg.scheme}`)")
     agent, _ = make_learner(env.cfg, env)
+    from .learner.maddpg import safe_torch_load
+    state = safe_torch_load(files.policy, "policy file")
     try:
-        state = torch.load(files.policy, map_location="cpu", weights_only=True)
-        agent.load_policy_state(state)
+        agent.load_policy_state(state, where=str(files.policy))
     except Exception as exc:  # truncated file, crafted pickle, wrong shapes
         reason = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:160]
         raise InputFileError(f"{files.policy}: cannot load the trained policy ({reason})") from None

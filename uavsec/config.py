@@ -226,21 +226,45 @@ def parse_set(expr: str) -> tuple[list[str], Any]:
     return key.split("."), value
 
 
+def _toml_error(text: str, exc: tomllib.TOMLDecodeError) -> str:
+    """tomllib's message, with a line number also when the error is at the end of the document."""
+    msg = str(exc)
+    if "at end of document" in msg:
+        lines = text.splitlines()
+        last = max((i + 1 for i, line in enumerate(lines) if line.strip()), default=1)
+        msg = msg.replace("at end of document", f"at line {last}, end of file: an unclosed bracket, table or string?")
+    return msg
+
+
+def read_toml(path: str | Path, what: str = "TOML file") -> dict:
+    """Parse a TOML file as data (``tomllib``: never evaluated); every problem is one ConfigError line."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {what} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder; cannot read {what}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror or exc.__class__.__name__})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line}); "
+                          "TOML files must be UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: malformed TOML: {_toml_error(text, exc)}") from None
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Defaults, then the TOML file ``path``, then each ``--set`` override; validated."""
     cfg = Config()
     if path is not None:
         path = Path(path)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise ConfigError(f"{path}: config file not found") from None
-        except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{path}: cannot read config file ({exc.__class__.__name__})") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+        data = read_toml(path, "config file")
         try:
             _apply_section(cfg, data, "")
         except ConfigError as exc:
@@ -318,7 +342,7 @@ def validate(cfg: Config) -> None:
     need(t.threads >= 0, f"train.threads: must be >= 0, got {t.threads}")
     need(t.device in ("cpu", "cuda") or t.device.startswith("cuda:"), f"train.device: 'cpu' or 'cuda', got {t.device!r}")
     if problems:
-        raise ConfigError("\n".join(problems))
+        raise ConfigError("; ".join(problems))  # one line, every problem
 
 
 # ---------------------------------------------------------------- TOML out

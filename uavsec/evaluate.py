@@ -11,7 +11,7 @@ from typing import Any
 
 from .clustering import Clustering
 from .config import Config
-from .atomic import write_text_atomic
+from .atomic import check_folder, write_text_atomic
 from .env import SecureUavEnv
 from .errors import UavsecError
 from .metrics import Policy, episode_summary, run_episode
@@ -27,6 +27,7 @@ def check_can_write(out_dir: str | Path, force: bool = False) -> Path:
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UavsecError(f"{out_dir}: is a file, but a folder is needed for the evaluation")
+    check_folder(out_dir, "the evaluation")
     mcap = out_dir / MCAP_NAME
     if mcap.exists() and not force:
         raise UavsecError(f"{mcap}: already exists; pass --force to replace it")

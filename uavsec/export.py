@@ -15,12 +15,13 @@ The column lists below are a contract: tests, figures and other tools rely on th
 """
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
+from .atomic import atomic_path, check_folder
 from .errors import UavsecError
 from .telemetry import read_slots
 
@@ -65,20 +66,24 @@ def episode_tables(path: str | Path) -> dict[str, pd.DataFrame]:
 
 
 def export_tables(mcap_path: str | Path, fmt: str, out_dir: str | Path) -> list[Path]:
-    """Write ``uav_slots.<fmt>`` and ``user_slots.<fmt>`` into ``out_dir`` (each atomically)."""
+    """Write ``uav_slots.<fmt>`` and ``user_slots.<fmt>`` into ``out_dir``.
+
+    The log is read and the folder checked before anything is written; both tables go to
+    temporary siblings first and are renamed only when both are complete.
+    """
     if fmt not in FORMATS:
         raise UavsecError(f"--format {fmt!r}: accepted formats are {', '.join(FORMATS)}")
     tables = episode_tables(mcap_path)
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UavsecError(f"{out_dir}: is a file, but a folder is needed for the tables")
-    written = []
-    for name, df in tables.items():
-        target = out_dir / f"{name}.{fmt}"
-        with atomic_path(target) as tmp:
+    check_folder(out_dir, "the tables")
+    with contextlib.ExitStack() as stack:
+        written = []
+        for name, df in tables.items():
+            target = out_dir / f"{name}.{fmt}"
+            tmp = stack.enter_context(atomic_path(target))  # renamed in reverse order on success
             if fmt == "csv":
                 df.to_csv(tmp, index=False)
             else:
                 df.to_parquet(tmp, index=False, engine="pyarrow")
-        written.append(target)
+            written.append(target)
     return written

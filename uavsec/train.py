@@ -133,11 +133,8 @@ def load_checkpoint(path: Path) -> dict:
     """Load a checkpoint without executing code from it (``weights_only=True``)."""
     if not path.exists():
         raise InputFileError(f"{path}: no checkpoint to resume from")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for truncated / hostile files
-        reason = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else exc.__class__.__name__
-        raise InputFileError(f"{path}: not a loadable uavsec checkpoint ({reason})") from None
+    from .learner.maddpg import safe_torch_load
+    state = safe_torch_load(path, "checkpoint")
     if not isinstance(state, dict) or state.get("format") != "uavsec-checkpoint":
         raise InputFileError(f"{path}: not a uavsec checkpoint")
     if state.get("version") != CHECKPOINT_VERSION:
@@ -172,6 +169,11 @@ class _GracefulInterrupt:
 def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool) -> tuple[Config, bool]:
     """Create or reopen the run directory; returns (config to use, whether a checkpoint is resumed)."""
     exists = files.config.exists() or files.metrics.exists() or files.checkpoint.exists()
+    if resume and not files.checkpoint.exists():
+        if files.config.exists():
+            raise InputFileError(f"{files.checkpoint}: missing; the run in {files.root} stopped before its first "
+                                 "checkpoint: start it again with --force")
+        raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
     if resume and files.checkpoint.exists():
         run_cfg = load_run_config(files.root)
         if run_cfg.scheme != cfg.scheme:
@@ -213,8 +215,10 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     start = 0
     if state is not None:
         try:
-            agent.load_state_dict(state["agent"])
+            agent.load_state_dict(state["agent"], where=str(files.checkpoint))
             buffer.load_state_dict(state["buffer"])
+        except InputFileError as exc:
+            raise InputFileError(f"{files.checkpoint}: {exc}" if str(files.checkpoint) not in str(exc) else str(exc)) from None
         except (KeyError, RuntimeError, ValueError) as exc:
             raise InputFileError(f"{files.checkpoint}: does not fit this scenario ({str(exc).splitlines()[0][:160]})") from None
         torch.set_rng_state(state["torch_rng"])
@@ -243,8 +247,10 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
             # losses are NaN by design while the buffer is still filling (no update yet)
             checked = [v for k, v in row.items() if updated or "_loss_" not in k]
             if not all(np.isfinite(v) for v in checked):
+                kept = (f"the last good checkpoint (episode {last_saved}) is kept" if last_saved else
+                        f"no checkpoint was written yet (train.checkpoint_every = {cfg.train.checkpoint_every})")
                 raise TrainingDiverged(f"{files.root}: NaN or inf in episode {episode}'s losses or rewards; training "
-                                       f"stopped, the last good checkpoint (episode {last_saved}) is kept")
+                                       f"stopped, {kept}")
             rows.append(row)
             _write_metrics(files.metrics, columns, rows)
             done_this_call += 1
