@@ -14,10 +14,12 @@ from .common import config_options, echo_path, resolve_config
                    "paper = 1000 episodes per scheme (hours).")
 @config_options
 @click.option("--runs-dir", default="runs", show_default=True, help="Where the three runs go (runs/<scheme>/).")
-@click.option("--figures-dir", default="figures", show_default=True, help="Where the figures go.")
+@click.option("--figures-dir", default=None,
+              help="Where the figures go (default: figures/ for the paper profile; runs/figures-quick/ for quick, "
+                   "so a smoke test never replaces the committed paper-profile figures).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
-def command(profile: str, config_path: str | None, overrides: tuple[str, ...], runs_dir: str, figures_dir: str,
-            quiet: bool) -> None:
+def command(profile: str, config_path: str | None, overrides: tuple[str, ...], runs_dir: str,
+            figures_dir: str | None, quiet: bool) -> None:
     """Cluster -> train SCTPD, Ben1, Ben2 -> evaluate -> plot -> recompute the claims.
 
     A stage whose outputs already exist for the same configuration is skipped,
@@ -29,6 +31,8 @@ def command(profile: str, config_path: str | None, overrides: tuple[str, ...], r
     from uavsec.reproduce import reproduce
 
     cfg = resolve_config(config_path, overrides)
+    if figures_dir is None:
+        figures_dir = "figures" if profile == "paper" else f"{runs_dir}/figures-quick"
     result = reproduce(cfg, profile=profile, runs_dir=runs_dir, figures_dir=figures_dir, progress=not quiet,
                        log=click.echo)
     for path in result.figures:
