@@ -17,9 +17,12 @@ from .common import config_options, echo_path, resolve_config
 @click.option("--figures-dir", default=None,
               help="Where the figures go (default: figures/ for the paper profile; runs/figures-quick/ for quick, "
                    "so a smoke test never replaces the committed paper-profile figures).")
+@click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Seeds per scheme; above 1 the runs are a resumable sweep in RUNS/reproduce-seeds/ "
+                   "(local process pool) and the figures show the mean with a 95% band.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def command(profile: str, config_path: str | None, overrides: tuple[str, ...], runs_dir: str,
-            figures_dir: str | None, quiet: bool) -> None:
+            figures_dir: str | None, seeds: int, quiet: bool) -> None:
     """Cluster -> train SCTPD, Ben1, Ben2 -> evaluate -> plot -> recompute the claims.
 
     A stage whose outputs already exist for the same configuration is skipped,
@@ -28,13 +31,17 @@ def command(profile: str, config_path: str | None, overrides: tuple[str, ...], r
     table of the paper's claims (held / not held, with numbers). For several
     seeds with confidence bands use `uavsec sweep`.
     """
-    from uavsec.reproduce import reproduce
+    from uavsec.reproduce import reproduce, reproduce_seeds
 
     cfg = resolve_config(config_path, overrides)
     if figures_dir is None:
         figures_dir = "figures" if profile == "paper" else f"{runs_dir}/figures-quick"
-    result = reproduce(cfg, profile=profile, runs_dir=runs_dir, figures_dir=figures_dir, progress=not quiet,
-                       log=click.echo)
+    if seeds > 1:
+        result = reproduce_seeds(seeds, profile=profile, overrides=overrides, config_path=config_path,
+                                 runs_dir=runs_dir, figures_dir=figures_dir, progress=not quiet)
+    else:
+        result = reproduce(cfg, profile=profile, runs_dir=runs_dir, figures_dir=figures_dir,
+                           progress=not quiet, log=click.echo)
     for path in result.figures:
         echo_path("figure", path)
     if result.bench_md:

@@ -80,3 +80,23 @@ def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Pa
     metrics = {s: [pd.read_csv(RunFiles(r).metrics)] for s, r in runs.items()}
     claims = claims_markdown(evaluate_claims(metrics))
     return ReproduceResult(runs=runs, figures=figures, bench_md=bench_dir / "bench.md", claims_md=claims)
+
+
+def reproduce_seeds(seeds: int, *, profile: str | None, overrides: tuple[str, ...] = (),
+                    config_path: str | None = None, runs_dir: str | Path = "runs",
+                    figures_dir: str | Path = "figures", progress: bool = True) -> ReproduceResult:
+    """Several seeds per scheme: a resumable sweep in RUNS/reproduce-seeds, figures with 95% bands."""
+    from .claims import claims_markdown, evaluate_claims
+    from .plots import make_figures
+    from .plots.runs import find_runs
+    from .sweep import SweepSpec, run_sweep
+
+    sweep_dir = Path(runs_dir) / "reproduce-seeds"
+    spec = SweepSpec.build(list(SCHEMES), list(range(seeds)), overrides=overrides, config_path=config_path,
+                           profile=profile)
+    run_sweep(spec, sweep_dir, progress=progress)
+    runset = find_runs(sweep_dir)
+    figures = make_figures(["all"], runset, Path(figures_dir))
+    claims = claims_markdown(evaluate_claims(runset.metrics(runset.schemes())))
+    return ReproduceResult(runs={s: sweep_dir for s in runset.schemes()}, figures=figures,
+                           bench_md=None, claims_md=claims)
