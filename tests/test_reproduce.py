@@ -18,6 +18,8 @@ def test_reproduce_chain_then_skips(tmp_path: Path) -> None:
     for fig in ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "bench"):
         assert f"{fig}.png" in names and f"{fig}.pdf" in names
     assert (tmp_path / "runs" / "bench.md").is_file() and "| 8 |" in res.claims_md
+    assert (tmp_path / "runs" / "tour" / "episode.mcap").is_file() and (tmp_path / "fig" / "layout.png").is_file()
+    assert any(line.startswith("scripted nearest-user tour: FST") for line in logs)
     for scheme in ("sctpd", "ben1", "ben2"):
         assert (tmp_path / "runs" / scheme / "eval" / "episode.mcap").is_file()
     mtime = (tmp_path / "runs" / "sctpd" / "policy.pt").stat().st_mtime

@@ -54,12 +54,30 @@ def train_stage(cfg: Config, run_dir: Path, log: Callable[[str], None], progress
     return "trained"
 
 
+def scripted_baseline(cfg: Config, out_dir: Path, figures_dir: Path) -> dict:
+    """Cluster stage + the nearest-user tour of this scenario as a scripted reference (eqn-free baseline)."""
+    from .clustering import save_clustering
+    from .evaluate import evaluate_plan
+    from .plans import nearest_user_tour, write_plan_csv
+    from .plots.layout import plot_layout
+    from .scenario import build_scenario
+
+    scenario = build_scenario(cfg)
+    save_clustering(scenario.clustering, out_dir / "clusters.json")
+    plot_layout(scenario.clustering, scenario, figures_dir / "layout")
+    plan = write_plan_csv(nearest_user_tour(cfg, scenario), out_dir / "tour_plan.csv")
+    return evaluate_plan(cfg, plan, out_dir, clustering=scenario.clustering, force=True)
+
+
 def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Path = "runs",
               figures_dir: str | Path = "figures", progress: bool = True,
               log: Callable[[str], None] = print) -> ReproduceResult:
     """Run the whole chain for the three schemes on ``base``'s scenario."""
     apply_profile(base, profile)
     runs_dir = Path(runs_dir)
+    tour = scripted_baseline(scheme_config(base, "sctpd"), runs_dir / "tour", Path(figures_dir))
+    log(f"scripted nearest-user tour: FST {tour['fst_mbit']:.1f} Mbit, secrecy {tour['total_secrecy_mbit']:.1f} Mbit "
+        f"({runs_dir / 'tour'})")
     runs = {}
     for scheme in SCHEMES:
         cfg = scheme_config(base, scheme)
