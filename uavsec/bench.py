@@ -19,7 +19,8 @@ from .env import SecureUavEnv
 from .errors import InputFileError
 from .evaluate import evaluate_policy
 from .metrics import Policy
-from .train import RunFiles, default_run_dir, load_run_config, load_run_scenario, make_learner
+from .learner import load_policy
+from .train import RunFiles, default_run_dir, load_run_config, load_run_scenario
 
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
@@ -30,17 +31,14 @@ def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Policy:
     if not files.policy.exists():
         raise InputFileError(f"{files.policy}: missing; the run has not finished "
                              f"(continue it with `uavsec train --resume --out {files.root} --scheme {env.cfg.scheme}`)")
-    agent, _ = make_learner(env.cfg, env)
-    from .learner.maddpg import safe_torch_load
-    state = safe_torch_load(files.policy, "policy file")
-    try:
-        agent.load_policy_state(state, where=str(files.policy))
-    except Exception as exc:  # truncated file, crafted pickle, wrong shapes
-        reason = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:160]
-        raise InputFileError(f"{files.policy}: cannot load the trained policy ({reason})") from None
+    actors = load_policy(files.policy)  # actors only: no critics, optimisers or replay buffer
+    shape = (actors.actor.num_agents, actors.actor.obs_dim)
+    if shape != (env.num_agents, env.obs_dim):
+        raise InputFileError(f"{files.policy}: network shape {shape[0]} agents x {shape[1]} inputs does not fit this run's "
+                             f"scenario ({env.num_agents} x {env.obs_dim})")
 
     def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return env.commands_from_actions(agent.act(obs, explore=False))
+        return env.commands_from_actions(actors.act(obs))
 
     return policy
 
