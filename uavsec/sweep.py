@@ -677,7 +677,9 @@ def _execute(out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial],
             be.close()
             raise UavsecError("train.device=cuda, but the Ray cluster has no GPU (set train.device=\"cpu\")")
     meta["workers"] = be.capacity
-    queue = list(todo)
+    # seed-major order (all schemes of seed 0, then seed 1, ...): a sweep cut short still
+    # holds every scheme at the seeds it reached, which is what a comparison needs
+    queue = sorted(todo, key=lambda t: spec.seeds.index(t.seed))  # stable: keeps scheme x grid order
     inflight: dict[Any, Trial] = {}
     seen = {t.name: (t.episodes if t.status == "done" else _episodes_in(out / t.name / "metrics.csv"))
             for t in trials}
