@@ -14,6 +14,7 @@ import pytest
 
 from uavsec import sweep as sw
 from uavsec.errors import ConfigError, UavsecError
+from uavsec.sweep.runner import _prepare_dir
 
 UAVSEC = [sys.executable, "-m", "uavsec.cli.main"]
 TINY = ["train.batch_size=32", "train.buffer_size=1000", "scenario.max_slots=15"]
@@ -201,16 +202,16 @@ def test_trial_state_and_status_recovery(tmp_path: Path) -> None:
     # sweep.json said: t0 running (parent killed), t1 done (but its eval is stale), t2 failed
     t0.status, t1.status, t2.status, t2.error, t2.attempts = "running", "done", "failed", "boom", 1
     sw.write_sweep_file(tmp_path, spec, [t0, t1, t2, t3], {})
-    got = sw._prepare_dir(tmp_path, spec, force=False)
+    got = _prepare_dir(tmp_path, spec, force=False)
     assert [(t.status, t.attempts) for t in got] == [("done", 0), ("pending", 0), ("failed", 1), ("pending", 0)]
     # another command on this directory: one line, nothing touched
     other = sw.SweepSpec.build("sctpd", "0-3", ["scenario.jammer_max_power=0.1,0.5"], episodes=2)
     with pytest.raises(UavsecError, match=r"holds a different sweep \(grid: --grid scenario.jammer_max_power=0.1,0.5 "
                                           r"here vs \(none\) in sweep.json\).*--force"):
-        sw._prepare_dir(tmp_path, other, force=False)
+        _prepare_dir(tmp_path, other, force=False)
     assert (tmp_path / t0.name / "policy.pt").exists()
     # --force starts over: the old trials' folders go
-    sw._prepare_dir(tmp_path, other, force=True)
+    _prepare_dir(tmp_path, other, force=True)
     assert not (tmp_path / t0.name).exists() and not (tmp_path / "sweep.json").exists()
 
 
@@ -219,9 +220,9 @@ def test_non_sweep_directory_refused(tmp_path: Path) -> None:
     spec = sw.SweepSpec.build("sctpd", "0", episodes=2)
     _touch(tmp_path / "sctpd-s0" / "checkpoint.pt", 1000.0)  # someone else's run where our trial would go
     with pytest.raises(UavsecError, match="is not a sweep"):
-        sw._prepare_dir(tmp_path, spec, force=False)
+        _prepare_dir(tmp_path, spec, force=False)
     # --force: that folder is replaced (never resumed from a foreign checkpoint), other files stay
-    assert [t.status for t in sw._prepare_dir(tmp_path, spec, force=True)] == ["pending"]
+    assert [t.status for t in _prepare_dir(tmp_path, spec, force=True)] == ["pending"]
     assert not (tmp_path / "sctpd-s0").exists() and (tmp_path / "something").exists()
 
 

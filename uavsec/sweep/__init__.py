@@ -1,0 +1,71 @@
+"""Sweeps: schemes x seeds x grid points, each a normal training run + evaluation (issue 6).
+
+A sweep directory holds one run directory per trial (same layout as ``uavsec
+train``: config.toml, clusters.json, metrics.csv, checkpoint.pt, policy.pt,
+eval/), plus
+
+- ``sweep.json``: the sweep's specification and every trial's name, scheme,
+  seed, grid values, full overrides, status (pending / running / done / failed),
+  error line and timings. Only the parent process writes it, atomically.
+- ``summary.csv`` / ``aggregate.csv`` (:func:`summarize`): final metrics per
+  trial, and mean / std / 95% Student-t CI / n per scheme x grid point.
+
+Trials run on a local ``spawn`` process pool (one torch thread per worker) or
+as Ray tasks. A re-run of the same command skips done trials and resumes the
+others from their checkpoints.
+
+Modules, in the order data flows:
+
+- :mod:`.spec`: the command parsed into a :class:`SweepSpec` and its :class:`Trial` list;
+- :mod:`.store`: ``sweep.json``, the directory lock, a trial folder's state;
+- :mod:`.backends`: :func:`run_trial` (in a worker) on a local pool or on Ray;
+- :mod:`.runner`: :func:`run_sweep`, the scheduling loop and the live line;
+- :mod:`.summary`: ``summary.csv`` / ``aggregate.csv`` and the terminal tables.
+
+Nothing here imports torch at import time: spawned workers import it and must
+set their thread count before torch starts its thread pools.
+"""
+from __future__ import annotations
+
+from .spec import (  # noqa: F401
+    EVAL_METRICS,
+    STATUSES,
+    SUMMARY_METRICS,
+    SWEEP_FILE,
+    SWEEP_FORMAT,
+    SWEEP_VERSION,
+    TRAIN_METRICS,
+    GridAxis,
+    parse_grid,
+    parse_schemes,
+    parse_seeds,
+    SweepSpec,
+    Trial,
+)
+from .store import (  # noqa: F401
+    load_spec,
+    read_sweep_file,
+    trial_state,
+    write_sweep_file,
+)
+from .backends import (  # noqa: F401
+    RAY_MISSING,
+    default_workers,
+    LocalBackend,
+    make_backend,
+    RayBackend,
+    run_trial,
+)
+from .runner import (  # noqa: F401
+    run_sweep,
+    SweepResult,
+)
+from .summary import (  # noqa: F401
+    aggregate,
+    aggregate_table,
+    read_metrics_rows,
+    summarize,
+    t_quantile_975,
+    trial_summary,
+    trial_table,
+)

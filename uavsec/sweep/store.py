@@ -1,0 +1,75 @@
+"""The sweep directory on disk: ``sweep.json`` (atomic, parent-only), its lock, each trial's state."""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+from pathlib import Path
+from typing import Iterator, Sequence
+
+from .. import __version__
+from ..atomic import write_text_atomic
+from ..errors import InputFileError, UavsecError
+from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def read_sweep_file(sweep_dir: str | Path) -> dict:
+    """The parsed sweep.json (one-line InputFileError if missing or malformed)."""
+    path = Path(sweep_dir) / SWEEP_FILE
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: not found; {Path(sweep_dir)} is not a sweep (make one with `uavsec sweep`)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: malformed JSON ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != SWEEP_FORMAT or not isinstance(data.get("trials"), list):
+        raise InputFileError(f"{path}: not a uavsec sweep file")
+    if data.get("version") != SWEEP_VERSION:
+        raise InputFileError(f"{path}: sweep file version {data.get('version')} (this uavsec reads {SWEEP_VERSION})")
+    return data
+
+
+def load_spec(sweep_dir: str | Path) -> SweepSpec:
+    """The specification stored in SWEEP/sweep.json."""
+    data = read_sweep_file(sweep_dir)
+    try:
+        return SweepSpec.from_json(data["spec"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputFileError(f"{Path(sweep_dir) / SWEEP_FILE}: spec is incomplete ({exc.__class__.__name__}: {exc})") from None
+
+
+def write_sweep_file(sweep_dir: Path, spec: SweepSpec, trials: Sequence[Trial], meta: dict) -> None:
+    data = {"format": SWEEP_FORMAT, "version": SWEEP_VERSION, "uavsec": __version__, **meta,
+            "updated_at": _now(), "spec": spec.to_json(), "trials": [t.record() for t in trials]}
+    write_text_atomic(sweep_dir / SWEEP_FILE, json.dumps(data, indent=1) + "\n")
+
+
+@contextlib.contextmanager
+def _sweep_lock(sweep_dir: Path) -> Iterator[None]:
+    """One `uavsec sweep` per directory at a time (sweep.json has a single writer)."""
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:  # pragma: no cover (not POSIX)
+        yield
+        return
+    with open(sweep_dir / ".sweep.lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise UavsecError(f"{sweep_dir}: another `uavsec sweep` is running on this directory") from None
+        yield
+
+
+
+def trial_state(run_dir: str | Path) -> str:
+    """'done' (policy + current evaluation), 'evaluate' (policy only), 'resume' (checkpoint) or 'fresh'."""
+    from ..bench import eval_is_current  # noqa: PLC0415
+
+    run_dir = Path(run_dir)
+    if (run_dir / "policy.pt").exists():
+        return "done" if eval_is_current(run_dir) else "evaluate"
+    return "resume" if (run_dir / "checkpoint.pt").exists() else "fresh"

@@ -1,0 +1,157 @@
+"""Final metrics per trial (``summary.csv``) and mean / std / 95% CI per scheme x grid point (``aggregate.csv``)."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+from ..atomic import write_text_atomic
+from ..errors import InputFileError
+from .spec import EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
+from .store import read_sweep_file
+
+
+def _mean_last_tenth(rows: list[dict], column: str) -> float | None:
+    """Mean of ``column`` over the last ceil(N/10) episodes (at least one)."""
+    vals = [float(r[column]) for r in rows if r.get(column) not in (None, "")]
+    if not vals:
+        return None
+    k = max(1, -(-len(vals) // 10))
+    return sum(vals[-k:]) / k
+
+
+def read_metrics_rows(path: Path) -> list[dict]:
+    """metrics.csv as dicts ([] if missing)."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return []
+    rows = list(csv.DictReader(io.StringIO(text)))
+    for i, r in enumerate(rows):
+        for c in TRAIN_METRICS:
+            try:
+                float(r[c])
+            except (KeyError, TypeError, ValueError):
+                raise InputFileError(f"{path}: row {i + 2} column {c}: expected a number, got {r.get(c)!r}") from None
+    return rows
+
+
+def trial_summary(run_dir: Path) -> dict[str, float | None]:
+    """Final metrics of one run: train_* = mean of the last 10% of episodes, eval_* from eval/summary.json."""
+    rows = read_metrics_rows(run_dir / "metrics.csv")
+    out: dict[str, float | None] = {f"train_{m}": _mean_last_tenth(rows, m) for m in TRAIN_METRICS}
+    path = run_dir / "eval" / "summary.json"
+    summ: dict = {}
+    if path.exists():
+        try:
+            summ = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise InputFileError(f"{path}: malformed JSON ({exc})") from None
+    for m in EVAL_METRICS:
+        out[f"eval_{m}"] = float(summ[m]) if m in summ else None
+    out["episodes"] = len(rows)
+    return out
+
+
+def t_quantile_975(dof: int) -> float:
+    """Two-sided 95% Student-t quantile t_{0.975, dof}."""
+    from scipy.stats import t  # noqa: PLC0415
+
+    return float(t.ppf(0.975, dof))
+
+
+def aggregate(rows: Sequence[dict], group_keys: Sequence[str], metrics: Sequence[str] = SUMMARY_METRICS) -> list[dict]:
+    """Mean, sample std (ddof=1), 95% Student-t CI half-width t_{0.975,n-1} s / sqrt(n), and n per group.
+
+    Groups keep the order of their first row; std and CI are None for n < 2; n counts the rows with a value.
+    """
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in group_keys), []).append(r)
+    out = []
+    for key, members in groups.items():
+        row: dict[str, Any] = dict(zip(group_keys, key))
+        row["n"] = len(members)
+        for m in metrics:
+            vals = [float(r[m]) for r in members if r.get(m) is not None and r.get(m) != ""]
+            n = len(vals)
+            mean = sum(vals) / n if n else None
+            std = math.sqrt(sum((v - mean) ** 2 for v in vals) / (n - 1)) if n >= 2 else None
+            row[f"{m}_mean"], row[f"{m}_std"] = mean, std
+            row[f"{m}_ci95"] = t_quantile_975(n - 1) * std / math.sqrt(n) if std is not None else None
+            row[f"{m}_n"] = n
+        out.append(row)
+    return out
+
+
+def _csv_text(rows: Sequence[dict], columns: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({c: ("" if r.get(c) is None else (repr(r[c]) if isinstance(r[c], float) else r[c]))
+                    for c in columns})
+    return buf.getvalue()
+
+
+def summarize(sweep_dir: str | Path) -> tuple[list[dict], list[dict]]:
+    """Write SWEEP/summary.csv (one row per trial) and aggregate.csv (done trials per scheme x grid point)."""
+    sweep_dir = Path(sweep_dir)
+    data = read_sweep_file(sweep_dir)
+    grid_keys: list[str] = [g["key"] for g in data.get("spec", {}).get("grid", [])]
+    rows = []
+    for i, t in enumerate(data["trials"]):
+        try:
+            row = {"trial": t["name"], "scheme": t["scheme"], "seed": int(t["seed"]), "status": t.get("status")}
+            row |= {k: t.get("grid", {}).get(k) for k in grid_keys}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputFileError(f"{sweep_dir / SWEEP_FILE}: trials[{i}] incomplete ({exc.__class__.__name__})") from None
+        row |= trial_summary(sweep_dir / row["trial"])
+        row |= {k: t.get(k) for k in ("train_s", "train_cpu_s", "eval_s")}
+        rows.append(row)
+    cols = ["trial", "scheme", "seed", *grid_keys, "status", "episodes", *SUMMARY_METRICS, "train_s", "train_cpu_s",
+            "eval_s"]
+    agg = aggregate([r for r in rows if r["status"] == "done"], ["scheme", *grid_keys])
+    agg_cols = ["scheme", *grid_keys, "n"] + [f"{m}_{s}" for m in SUMMARY_METRICS for s in ("mean", "std", "ci95")]
+    write_text_atomic(sweep_dir / "summary.csv", _csv_text(rows, cols))
+    write_text_atomic(sweep_dir / "aggregate.csv", _csv_text(agg, agg_cols))
+    return rows, agg
+
+
+# ---------------------------------------------------------------- tables for the terminal
+
+def _fmt(v: Any, nd: int = 1) -> str:
+    if v is None or v == "":
+        return "-"
+    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
+
+
+def trial_table(trials: Sequence[Trial]) -> str:
+    """Plain-text table: one line per trial with status, episodes, times and the evaluation's numbers."""
+    head = ("trial", "status", "episodes", "train_s", "eval FST", "eval secrecy", "eval fairness")
+    lines = [[t.name, t.status, f"{t.episodes_done}/{t.episodes}", _fmt(float(t.train_s), 0),
+              _fmt(t.eval.get("fst_mbit")), _fmt(t.eval.get("total_secrecy_mbit")),
+              _fmt(t.eval.get("avg_fairness"), 3)] for t in trials]
+    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
+    text = ["  ".join(h.ljust(w) for h, w in zip(head, widths))]
+    text += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in lines]
+    text += [f"  {t.name}: {t.error}" for t in trials if t.error]
+    return "\n".join(text)
+
+
+def aggregate_table(agg: Sequence[dict], grid_keys: Sequence[str]) -> str:
+    """Plain-text table: eval FST / secrecy / fairness as mean +- 95% CI per scheme x grid point."""
+    head = ["scheme", *grid_keys, "n", "eval FST", "eval secrecy", "eval fairness"]
+
+    def pm(r: dict, m: str, nd: int) -> str:
+        mean, ci = r.get(f"{m}_mean"), r.get(f"{m}_ci95")
+        return "-" if mean is None else (f"{mean:.{nd}f}" + (f" +- {ci:.{nd}f}" if ci is not None else ""))
+
+    lines = [[str(r["scheme"]), *(str(r[k]) for k in grid_keys), str(r["n"]), pm(r, "eval_fst_mbit", 1),
+              pm(r, "eval_total_secrecy_mbit", 1), pm(r, "eval_avg_fairness", 3)] for r in agg]
+    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
+    return "\n".join(["  ".join(h.ljust(w) for h, w in zip(head, widths))]
+                     + ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in lines])
