@@ -376,3 +376,50 @@ def test_cuda_update_matches_cpu():
     assert mg.step_update(buf)
     assert mg.act(np.zeros((A, D))).shape == (A, ACT)
     assert np.all(np.isfinite(mg.pop_losses()["critic_loss"]))
+
+
+@pytest.mark.parametrize(("agents", "obs_dim", "act_dim", "scalars", "expand", "hidden"), [
+    (3, 16, 3, 3, [2, 3, 1], [32, 16]),
+    (2, 9, 2, 2, [4, 1], [8, 8, 4]),
+    (1, 5, 3, 3, [1, 1, 1], [6]),
+])
+def test_hand_written_gradients_match_autograd(agents: int, obs_dim: int, act_dim: int, scalars: int,
+                                               expand: list[int], hidden: list[int]) -> None:
+    """The update's hand-written backward passes (actor and critic weight gradients, the gradient of
+    critic i w.r.t. agent i's own action) equal torch.autograd through the plain forward, in float64,
+    with unequal dimension-expansion widths."""
+    from uavsec.learner import StackedActor, StackedCritic
+
+    dt, batch = torch.float64, 7
+    gen = torch.Generator().manual_seed(1)
+    actor = StackedActor(agents, obs_dim, act_dim, scalars, expand, hidden, gen).to(dt)
+    critic = StackedCritic(agents, obs_dim, act_dim, scalars, expand, hidden, gen).to(dt)
+    torch.manual_seed(0)
+    obs = torch.rand(batch, agents, obs_dim, dtype=dt)
+    act = torch.rand(batch, agents, act_dim, dtype=dt) * 2 - 1
+
+    def worst(ref: tuple[torch.Tensor, ...] | list[torch.Tensor], mine: list[torch.Tensor]) -> float:
+        assert len(ref) == len(mine)
+        assert all(r.shape == m.shape for r, m in zip(ref, mine))
+        return max(float((r - m).abs().max()) for r, m in zip(ref, mine))
+
+    g_mu = torch.randn(agents, batch, act_dim, dtype=dt)
+    ref = torch.autograd.grad((actor(obs.transpose(0, 1)) * g_mu).sum(), actor.param_list())
+    with torch.no_grad():
+        mine = actor.param_grads(actor.forward_taped(obs.transpose(0, 1)), g_mu.clone())
+    assert worst(ref, mine) < 1e-12
+
+    g_q = torch.randn(agents, batch, dtype=dt)
+    ref = torch.autograd.grad((critic(obs, act) * g_q).sum(), critic.param_list())
+    with torch.no_grad():
+        mine = critic.param_grads(critic.forward_taped(obs, act), g_q.clone())
+    assert worst(ref, mine) < 1e-12
+
+    own = (torch.rand(agents, batch, act_dim, dtype=dt) * 2 - 1).requires_grad_()
+    q_own = critic.forward_own(obs, act, own)
+    ref_own = torch.autograd.grad((q_own * g_q).sum(), own)[0]
+    with torch.no_grad():
+        tape = critic.forward_own_taped(obs, act, own.detach())
+        mine_own = critic.own_act_grad(tape, g_q.clone())
+        assert float((tape.out - q_own).abs().max()) < 1e-12
+    assert worst([ref_own], [mine_own]) < 1e-12

@@ -31,6 +31,7 @@ from uavsec.plots.runs import RunData, find_runs, sweep_frame
 from uavsec.plots.style import moving_average
 from uavsec.plots.training import mean_ci
 from uavsec.scenario import build_scenario
+from uavsec.sweep import SWEEP_FORMAT, SWEEP_VERSION
 
 SLOTS = 25  # short episodes keep the whole file fast
 
@@ -350,7 +351,7 @@ def test_find_runs_newest_and_sweep(tmp_path):
         write_run(sw / f"sctpd_s{seed}", "sctpd", seed=seed, episodes=3)
         trials.append(dict(name=f"sctpd_s{seed}", scheme="sctpd", seed=seed, grid={}, status="done"))
     trials.append(dict(name="ben2_s0", scheme="ben2", seed=0, grid={}, status="failed"))
-    (sw / "sweep.json").write_text(json.dumps({"trials": trials}))
+    (sw / "sweep.json").write_text(json.dumps({"format": SWEEP_FORMAT, "version": SWEEP_VERSION, "trials": trials}))
     rs = find_runs(sw)
     assert rs.is_sweep and len(rs.require("sctpd")) == 3 and not rs.has("ben2")
     assert "uavsec sweep --schemes ben2" in rs.missing_message("ben2")

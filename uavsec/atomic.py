@@ -1,17 +1,19 @@
-"""Atomic outputs: write into a temporary sibling, then rename into place.
+"""Files: atomic outputs (write into a temporary sibling, then rename into place) and checked reads.
 
-A crash or a bad input therefore never leaves a half-written file or folder.
+A crash or a bad input therefore never leaves a half-written file or folder, and a
+missing or malformed input is one line that names the file.
 """
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
-from .errors import UavsecError
+from .errors import InputFileError, UavsecError
 
 
 def _umask() -> int:
@@ -111,3 +113,15 @@ def atomic_dir(path: str | Path, force: bool = False) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def read_json(path: str | Path, missing: str | None = None) -> Any:
+    """The parsed JSON file ``path``; a one-line :class:`InputFileError` naming it if it is
+    missing (followed by the hint ``missing``) or is not valid JSON."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: not found" + (f"; {missing}" if missing else "")) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: not valid JSON ({exc})") from None

@@ -8,18 +8,17 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_text_atomic
+from .atomic import read_json, write_text_atomic
 from .config import SCHEMES
 from .env import SecureUavEnv
 from .errors import InputFileError
 from .evaluate import evaluate_policy
-from .metrics import Policy
 from .learner import load_policy
+from .metrics import Policy
 from .train import RunFiles, default_run_dir, load_run_config, load_run_scenario
 
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
@@ -104,7 +103,7 @@ def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = Non
         if force or not eval_is_current(run):
             summary = evaluate_run(run, scheme=scheme, force=True)
         else:
-            summary = json.loads((run / "eval" / "summary.json").read_text())
+            summary = read_json(run / "eval" / "summary.json")
         rows.append(bench_row(scheme, summary))
     out = Path(out_dir) if out_dir else runs_dir
     text_csv, text_md = bench_tables(rows)

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from sklearn.cluster import KMeans
 
-from .atomic import write_text_atomic
+from .atomic import read_json, write_text_atomic
 from .errors import InputFileError
 
 
@@ -72,10 +72,5 @@ def save_clustering(c: Clustering, path: str | Path) -> None:
 
 def load_clustering(path: str | Path) -> Clustering:
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: not found; run `uavsec cluster --out {path.parent}`") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: not valid JSON ({exc})") from None
+    data = read_json(path, missing=f"run `uavsec cluster --out {path.parent}`")
     return Clustering.from_json(data, str(path))

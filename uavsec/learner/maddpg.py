@@ -4,6 +4,8 @@ All actors are one :class:`StackedActor`, all critics one :class:`StackedCritic`
 (and their target copies), so an update of every agent is a handful of batched
 matmuls, two fused Adam steps and one in-place lerp; there is no Python loop
 over agents and no host sync (``.item()``/``.cpu()``) in :meth:`MADDPG.update`.
+The update builds no autograd graph: the loss gradients below are written out
+by hand and back-propagated with the networks' taped passes (networks.py).
 
 Per agent i (standard MADDPG, one shared minibatch for all agents, model.md sec. 10):
 
@@ -12,8 +14,9 @@ Per agent i (standard MADDPG, one shared minibatch for all agents, model.md sec.
   w_i = active_i (transitions where agent i was not flying do not count);
 * actor (after the critic step, as in CleanRL's DDPG): minimise
   -sum_b w_ib Q_i(s, a_1, .., mu_i(o_i), .., a_A) / sum_b w_ib, the other
-  agents' actions taken from the buffer. The critic parameters enter this loss
-  detached, so it cannot change (or even compute gradients for) the critics;
+  agents' actions taken from the buffer. The critics are held fixed: only the
+  gradient w.r.t. mu_i is propagated, so this loss cannot change (or even
+  compute gradients for) the critics;
 * targets: theta' <- (1 - tau) theta' + tau theta.
 
 Threads: the caller sets ``torch.set_num_threads``; on the 2-core reference
@@ -112,7 +115,9 @@ class MADDPG:
         self.actor_params = self.actor.param_list()
         self.critic_params = self.critic.param_list()
         self._online = self.actor_params + self.critic_params
-        self._target = self.target_actor.param_list() + self.target_critic.param_list()
+        self._target_actor_params = self.target_actor.param_list()
+        self._target_critic_params = self.target_critic.param_list()
+        self._target = self._target_actor_params + self._target_critic_params
         self.actor_opt = _adam(self.actor_params, t.lr_actor)
         self.critic_opt = _adam(self.critic_params, t.lr_critic)
         self.noise_gen = torch.Generator(device=self.device)
@@ -127,7 +132,7 @@ class MADDPG:
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
         """``obs (A, obs_dim) -> lambda (A, act_dim)`` in [-1, 1]; Gaussian noise sigma when exploring."""
         x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        lam = self.actor(x[:, None, :])[:, 0]
+        lam = self.actor(x[:, None, :], self.actor_params)[:, 0]
         if explore and self.cfg.noise_sigma > 0:
             noise = torch.randn(lam.shape, generator=self.noise_gen, device=self.device)
             lam = (lam + self.cfg.noise_sigma * noise).clamp_(-1.0, 1.0)
@@ -135,46 +140,61 @@ class MADDPG:
 
     # ------------------------------------------------------------ learning
 
+    @torch.no_grad()
     def update(self, batch: Batch) -> tuple[Tensor, Tensor]:
         """One MADDPG update of every agent on one shared minibatch; returns (actor, critic) losses (A,)."""
         critic_loss = self.critic_step(batch)
         actor_loss = self.actor_step(batch)
         self.soft_update()
-        with torch.no_grad():
-            losses = torch.stack((actor_loss, critic_loss))
-            self._loss_sum += losses
+        self._loss_sum[0] += actor_loss
+        self._loss_sum[1] += critic_loss
         self._loss_count += 1
-        return losses[0], losses[1]
+        return actor_loss, critic_loss
 
-    def _weights(self, batch: Batch) -> tuple[Tensor, Tensor]:
+    def _weights(self, batch: Batch) -> Tensor:
+        """Loss weights ``w_ib / sum_b w_ib`` (A, B): active transitions only, no host sync."""
         w = batch.active.t()                                                  # (A, B)
-        return w, w.sum(1).clamp_min(1.0)                                     # no host sync
+        return w / w.sum(1, keepdim=True).clamp_min(1.0)
 
+    @staticmethod
+    def _step(opt: torch.optim.Adam, params: list[Tensor], grads: list[Tensor]) -> None:
+        """Adam step with hand-computed gradients (they replace ``.grad``; nothing accumulates)."""
+        for p, g in zip(params, grads):
+            p.grad = g
+        opt.step()
+
+    @torch.no_grad()
     def critic_step(self, batch: Batch) -> Tensor:
-        """Adam step of every critic on its TD error; returns the per-agent critic loss (A,)."""
-        w, norm = self._weights(batch)
-        with torch.no_grad():
-            next_act = self.target_actor(batch.next_obs.transpose(0, 1))      # (A, B, act)
-            q_next = self.target_critic(batch.next_obs, next_act.transpose(0, 1))
-            y = batch.rew.t() + self.cfg.gamma * (1.0 - batch.done.t()) * q_next
-        q = self.critic(batch.obs, batch.act)
-        loss = ((q - y).square() * w).sum(1) / norm
-        self.critic_opt.zero_grad(set_to_none=True)
-        loss.sum().backward()  # agents are independent: the sum's gradient is each agent's own
-        self.critic_opt.step()
-        return loss.detach()
+        """Adam step of every critic on its TD error; returns the per-agent critic loss (A,).
 
+        Gradient by hand: ``dL_i/dQ_i = 2 w_i (Q_i - y_i) / sum_b w_ib``, then
+        back through the critic MLP (:meth:`StackedCritic.param_grads`).
+        """
+        wn = self._weights(batch)
+        next_act = self.target_actor(batch.next_obs.transpose(0, 1), self._target_actor_params)   # (A, B, act)
+        q_next = self.target_critic(batch.next_obs, next_act.transpose(0, 1), self._target_critic_params)
+        y = batch.rew.t() + self.cfg.gamma * (1.0 - batch.done.t()) * q_next
+        tape = self.critic.forward_taped(batch.obs, batch.act, self.critic_params)
+        diff = tape.out - y                                                   # (A, B)
+        loss = (diff.square() * wn).sum(1)
+        self._step(self.critic_opt, self.critic_params, self.critic.param_grads(tape, (2.0 * wn) * diff))
+        return loss
+
+    @torch.no_grad()
     def actor_step(self, batch: Batch) -> Tensor:
-        """Adam step of every actor through its (frozen) critic; returns the per-agent actor loss (A,)."""
-        w, norm = self._weights(batch)
-        mu = self.actor(batch.obs.transpose(0, 1))                            # (A, B, act)
-        frozen = [p.detach() for p in self.critic_params]  # no gradient can reach the critics
-        q_pi = self.critic.forward_own(batch.obs, batch.act, mu, frozen)     # slot i of critic i = mu_i
-        loss = -(q_pi * w).sum(1) / norm
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.sum().backward()
-        self.actor_opt.step()
-        return loss.detach()
+        """Adam step of every actor through its (fixed) critic; returns the per-agent actor loss (A,).
+
+        Gradient by hand: ``dL_i/dQ_i = -w_i / sum_b w_ib``, back through critic
+        i to agent i's own action only (:meth:`StackedCritic.own_act_grad`; no
+        critic gradient is computed or touched), then through actor i.
+        """
+        wn = self._weights(batch)
+        actor = self.actor.forward_taped(batch.obs.transpose(0, 1), self.actor_params)    # lambda (A, B, act)
+        critic = self.critic.forward_own_taped(batch.obs, batch.act, actor.out, self.critic_params)
+        loss = -(critic.out * wn).sum(1)
+        g_mu = self.critic.own_act_grad(critic, -wn)                          # slot i of critic i = mu_i
+        self._step(self.actor_opt, self.actor_params, self.actor.param_grads(actor, g_mu))
+        return loss
 
     @torch.no_grad()
     def soft_update(self) -> None:

@@ -25,13 +25,20 @@ of "expand, concatenate, first layer"; only the evaluation order differs. The
 input is then plain data, so backward needs no input gradient of the first
 layer, and no expanded copy of the observations is ever built.
 
+Training needs no autograd graph: a ``*_taped`` forward keeps the input of
+every layer (:class:`Tape`) and the gradients are written out by hand
+(:func:`stacked_mlp_backward`, :meth:`StackedNet.folded_first_layer_backward`,
+:meth:`StackedCritic.own_act_grad`), computing only what MADDPG needs; tests
+compare the resulting update with a per-agent autograd implementation. The
+plain forwards are ordinary differentiable torch ops.
+
 Parameters are created from an explicit ``torch.Generator`` on the CPU and then
 moved, so the same seed gives the same initial weights on every device.
 """
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -41,54 +48,62 @@ def _uniform(gen: torch.Generator, shape: tuple[int, ...], bound: float) -> nn.P
     return nn.Parameter((torch.rand(shape, generator=gen) * 2.0 - 1.0) * bound)
 
 
-class _StackedMLP(torch.autograd.Function):
-    """``x -> [baddbmm -> ReLU]* -> baddbmm`` for all agents as one autograd node, hand-written backward.
-
-    One node instead of three per layer, ReLU applied and back-propagated in
-    place (fewer full-size temporaries, which dominate on a CPU after the
-    matmuls), and only the gradients autograd asks for (``needs_input_grad``):
-    the critic loss needs weight gradients only (its input is data), the actor
-    loss input gradients only (the critic's weights are frozen). A bias may be
-    ``(A, 1, out)`` or a full ``(A, B, out)`` pre-activation offset.
-    """
-
-    @staticmethod
-    def forward(ctx, x: Tensor, n: int, *params: Tensor) -> Tensor:  # type: ignore[override]
-        ws, bs = params[:n], params[n:]
-        inputs = [x]                         # the input of every layer
-        for i, (w, b) in enumerate(zip(ws, bs)):
-            x = torch.baddbmm(b, x, w)
-            if i < n - 1:
-                x = x.relu_()
-                inputs.append(x)
-        ctx.n = n
-        ctx.full_bias = [b.shape[1] != 1 for b in bs]
-        ctx.save_for_backward(*inputs, *ws)
-        return x
-
-    @staticmethod
-    def backward(ctx, g: Tensor):  # type: ignore[override]
-        n, need = ctx.n, ctx.needs_input_grad
-        saved = ctx.saved_tensors
-        inputs, ws = saved[:n], saved[n:]
-        gw: list[Tensor | None] = [None] * n
-        gb: list[Tensor | None] = [None] * n
-        for i in range(n - 1, -1, -1):
-            if need[2 + i]:
-                gw[i] = torch.bmm(inputs[i].transpose(1, 2), g)
-            if need[2 + n + i]:
-                gb[i] = g if ctx.full_bias[i] else g.sum(1, keepdim=True)
-            if i > 0:  # through layer i and the ReLU that produced its input, in place
-                g = torch.bmm(g, ws[i].transpose(1, 2))
-                g = torch.ops.aten.threshold_backward.grad_input(g, inputs[i], 0.0, grad_input=g)
-            elif need[0]:
-                g = torch.bmm(g, ws[0].transpose(1, 2))
-        return (g if need[0] else None), None, *gw, *gb
-
-
 def stacked_mlp(x: Tensor, weights: Sequence[Tensor], biases: Sequence[Tensor]) -> Tensor:
     """``x (A, B, in) -> (A, B, out)``: ReLU hidden layers, linear output, agent a using ``weights[l][a]``."""
-    return _StackedMLP.apply(x, len(weights), *weights, *biases)
+    return stacked_mlp_taped(x, weights, biases)[0]
+
+
+def stacked_mlp_taped(x: Tensor, weights: Sequence[Tensor], biases: Sequence[Tensor]) -> tuple[Tensor, list[Tensor]]:
+    """:func:`stacked_mlp`, also returning the input of every layer (what :func:`stacked_mlp_backward` needs).
+
+    One ``baddbmm`` per layer (biases ``(A, 1, out)``), ReLU in place. These are
+    plain differentiable ops, so autograd works through it; the learner runs it
+    under ``no_grad`` and back-propagates by hand.
+    """
+    inputs = [x]
+    last = len(weights) - 1
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        x = torch.baddbmm(b, x, w)
+        if i < last:
+            x = x.relu_()
+            inputs.append(x)
+    return x, inputs
+
+
+def stacked_mlp_backward(g: Tensor, inputs: Sequence[Tensor], weights: Sequence[Tensor], param_grads: bool,
+                         input_weight: Tensor | None = None) -> tuple[list[Tensor], list[Tensor], Tensor | None]:
+    """Hand-written backward of :func:`stacked_mlp_taped` for ``g = dL/d out (A, B, out)``.
+
+    Layer l, ``y = x W_l + b_l``: ``dW_l = x^T g``, ``db_l = sum_b g``,
+    ``dx = g W_l^T``, then the ReLU that produced ``x`` zeroes ``dx`` where
+    ``x = 0`` (in place, on the fresh ``dx``). Returns ``([dW_l], [db_l], dx)``: the lists are empty
+    unless ``param_grads``; ``dx = g_1 input_weight^T`` is the gradient w.r.t.
+    the inputs that meet the first-layer rows ``input_weight (A, k, H)``
+    (None if not given). Only what is asked for is computed: the critic loss
+    needs weight gradients only (its input is data), the actor loss through the
+    frozen critic only the gradient w.r.t. agent i's own action (3 rows).
+    """
+    n = len(weights)
+    gw: list[Tensor] = []
+    gb: list[Tensor] = []
+    for i in range(n - 1, -1, -1):
+        if param_grads:
+            gw.append(torch.bmm(inputs[i].transpose(1, 2), g))
+            gb.append(g.sum(1, keepdim=True))
+        if i > 0:  # through layer i and the ReLU that produced its input, in place
+            g = torch.bmm(g, weights[i].transpose(1, 2))
+            g = torch.ops.aten.threshold_backward.grad_input(g, inputs[i], 0.0, grad_input=g)
+    gx = torch.bmm(g, input_weight.transpose(1, 2)) if input_weight is not None else None
+    return gw[::-1], gb[::-1], gx
+
+
+class Tape(NamedTuple):
+    """What a taped forward pass keeps for its hand-written backward."""
+
+    params: list[Tensor]   # the parameters it was evaluated with, ``param_list()`` order
+    weights: list[Tensor]  # the layer weights as evaluated: the first one folded
+    inputs: list[Tensor]   # the input of every layer
+    out: Tensor            # the network output
 
 
 class StackedNet(nn.Module):
@@ -150,11 +165,43 @@ class StackedNet(nn.Module):
         w_eff = torch.cat((raw_rows, scal_rows), dim=2).reshape(A, k * self.obs_dim, H)
         return torch.cat((w_eff, w1[:, k * self.expanded_dim:]), dim=1), b_eff
 
-    def run(self, x: Tensor, params: Sequence[Tensor] | None = None) -> Tensor:
-        """Raw input ``x (A or 1, B, blocks*obs_dim + extra) -> (A, B, out_dim)``."""
+    def folded_first_layer_backward(self, ew: Tensor, eb: Tensor, w1: Tensor, g_w: Tensor,
+                                    g_b: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Gradients ``(d ew, d eb, d w1, d b1)`` from those of :meth:`folded_first_layer`'s ``(W_eff, b_eff)``.
+
+        With ``G_s = dL/d W_eff`` at scalar s of a block (shared by the columns c
+        of s) and ``g_b = dL/d b_eff``: ``d w1_c = ew_c G_s + eb_c g_b`` (raw and
+        action rows: the ``W_eff`` gradient as is), ``d ew_c = sum <w1_c, G_s>``
+        and ``d eb_c = sum <w1_c, g_b>`` (summed over the blocks), ``d b1 = g_b``.
+        """
+        A, k, R, E, H = self.num_agents, self.blocks, self.num_raw, self.expanded_dim, w1.shape[-1]
+        exp_rows = w1[:, : k * E].reshape(A, k, E, H)[:, :, R:]                       # (A, k, n_sum, H)
+        g_obs = g_w[:, : k * self.obs_dim].reshape(A, k, self.obs_dim, H)
+        g_cols = torch.matmul(self.group.t(), g_obs[:, :, R:])                     # G_s of every column c
+        g_ew = (g_cols * exp_rows).sum((1, 3))
+        g_eb = (exp_rows.sum(1) * g_b).sum(2)
+        g_exp = torch.addcmul(eb[:, None, :, None] * g_b[:, None], g_cols, ew[:, None, :, None])
+        g_w1 = torch.cat((g_obs[:, :, :R], g_exp), dim=2).reshape(A, k * E, H)
+        return g_ew, g_eb, torch.cat((g_w1, g_w[:, k * self.obs_dim:]), dim=1), g_b
+
+    def _forward_taped(self, x: Tensor, params: Sequence[Tensor] | None) -> Tape:
+        """Raw input ``x (A or 1, B, in)``: the MLP output ``(A, B, out_dim)`` and the tape of the pass."""
         ew, eb, ws, bs = self._split(params)
         w1, b1 = self.folded_first_layer(ew, eb, ws[0], bs[0])
-        return stacked_mlp(x.expand(self.num_agents, *x.shape[1:]), [w1, *ws[1:]], [b1, *bs[1:]])
+        weights = [w1, *ws[1:]]
+        out, inputs = stacked_mlp_taped(x.expand(self.num_agents, *x.shape[1:]), weights, [b1, *bs[1:]])
+        return Tape([ew, eb, *ws, *bs], weights, inputs, out)
+
+    def _param_grads(self, tape: Tape, g: Tensor) -> list[Tensor]:
+        """``g = dL/d(MLP output) (A, B, out_dim)`` -> ``dL/d p`` for ``tape.params``, in order."""
+        ew, eb, ws, _ = self._split(tape.params)
+        gw, gb, _ = stacked_mlp_backward(g, tape.inputs, tape.weights, param_grads=True)
+        g_ew, g_eb, g_w1, g_b1 = self.folded_first_layer_backward(ew, eb, ws[0], gw[0], gb[0])
+        return [g_ew, g_eb, g_w1, *gw[1:], g_b1, *gb[1:]]
+
+    def run(self, x: Tensor, params: Sequence[Tensor] | None = None) -> Tensor:
+        """Raw input ``x (A or 1, B, blocks*obs_dim + extra) -> (A, B, out_dim)``."""
+        return self._forward_taped(x, params).out
 
 
 class StackedActor(StackedNet):
@@ -168,6 +215,18 @@ class StackedActor(StackedNet):
     def forward(self, obs: Tensor, params: Sequence[Tensor] | None = None) -> Tensor:
         return torch.tanh(self.run(obs, params))
 
+    def forward_taped(self, obs: Tensor, params: Sequence[Tensor] | None = None) -> Tape:
+        """:meth:`forward` keeping what :meth:`param_grads` needs; ``tape.out`` is lambda ``(A, B, act_dim)``."""
+        tape = self._forward_taped(obs, params)
+        return tape._replace(out=tape.out.tanh_())
+
+    def param_grads(self, tape: Tape, g: Tensor) -> list[Tensor]:
+        """``g = dL/d lambda (A, B, act_dim)`` -> ``dL/d p`` for every parameter (``param_list()`` order).
+
+        Through the tanh: ``dL/d pre = g (1 - lambda^2)``.
+        """
+        return self._param_grads(tape, torch.ops.aten.tanh_backward(g, tape.out))
+
 
 class StackedCritic(StackedNet):
     """Centralised critics ``Q_i(o_1..o_A, a_1..a_A)`` of every agent i at once."""
@@ -178,12 +237,9 @@ class StackedCritic(StackedNet):
                          hidden, 1, gen)
         self.act_dim = act_dim
         A = num_agents
-        # rows of critic i's first layer that read agent i's own action, and a mask hiding it
+        # columns of the joint input (and rows of critic i's first layer) holding agent i's own action
         own = A * obs_dim + torch.arange(A)[:, None] * act_dim + torch.arange(act_dim)[None, :]
         self.register_buffer("own_rows", own, persistent=False)                     # (A, act)
-        keep = torch.ones(A, 1, A * obs_dim + A * act_dim)
-        keep[torch.arange(A)[:, None], 0, own] = 0.0
-        self.register_buffer("keep", keep, persistent=False)                        # (A, 1, in)
 
     def joint_input(self, obs: Tensor, act: Tensor) -> Tensor:
         """``obs (B, A, obs_dim)``, ``act (B, A, act_dim)`` -> ``(B, A*obs_dim + A*act_dim)``."""
@@ -194,18 +250,39 @@ class StackedCritic(StackedNet):
         """``Q (A, B)`` of the joint observation ``(B, A, obs_dim)`` and joint action ``(B, A, act_dim)``."""
         return self.run(self.joint_input(obs, act)[None], params).squeeze(-1)
 
+    def forward_taped(self, obs: Tensor, act: Tensor, params: Sequence[Tensor] | None = None) -> Tape:
+        """:meth:`forward` keeping what :meth:`param_grads` needs; ``tape.out`` is ``Q (A, B)``."""
+        tape = self._forward_taped(self.joint_input(obs, act)[None], params)
+        return tape._replace(out=tape.out.squeeze(-1))
+
+    def param_grads(self, tape: Tape, g: Tensor) -> list[Tensor]:
+        """``g = dL/dQ (A, B)`` -> ``dL/d p`` for every parameter (``param_list()`` order)."""
+        return self._param_grads(tape, g.unsqueeze(-1))
+
+    def own_joint_input(self, obs: Tensor, act: Tensor, own_act: Tensor) -> Tensor:
+        """Critic i's input with agent i's action slot replaced by ``own_act[i]``: ``(A, B, in)``."""
+        x = self.joint_input(obs, act)[None].repeat(self.num_agents, 1, 1)
+        return x.scatter_(2, self.own_rows[:, None, :].expand_as(own_act), own_act)
+
     def forward_own(self, obs: Tensor, act: Tensor, own_act: Tensor,
                     params: Sequence[Tensor] | None = None) -> Tensor:
-        """``Q_i(s, a_1, .., own_act_i, .., a_A)`` for every i: ``own_act (A, B, act_dim)`` -> ``(A, B)``.
+        """``Q_i(s, a_1, .., own_act_i, .., a_A)`` for every i: ``own_act (A, B, act_dim)`` -> ``(A, B)``."""
+        return self.run(self.own_joint_input(obs, act, own_act), params).squeeze(-1)
 
-        Only agent i's action slot of critic i changes, so the first layer is
-        the pre-activation of the buffer's joint action with that slot masked out
-        plus ``own_act_i @ W_own_i``: the gradient w.r.t. ``own_act`` is the only
-        input gradient needed (the MADDPG actor loss).
+    def forward_own_taped(self, obs: Tensor, act: Tensor, own_act: Tensor,
+                          params: Sequence[Tensor] | None = None) -> Tape:
+        """:meth:`forward_own` keeping what :meth:`own_act_grad` needs; ``tape.out`` is ``(A, B)``."""
+        tape = self._forward_taped(self.own_joint_input(obs, act, own_act), params)
+        return tape._replace(out=tape.out.squeeze(-1))
+
+    def own_act_grad(self, tape: Tape, g: Tensor) -> Tensor:
+        """``g = dL/dQ_i (A, B)`` -> ``dL/d own_act (A, B, act_dim)``, the critic held fixed.
+
+        Only the first-layer rows that read agent i's own action are needed:
+        ``dL/d own_act_i = g_1 W_own_i^T`` (the MADDPG actor loss); no parameter
+        gradient is computed.
         """
-        ew, eb, ws, bs = self._split(params)
-        w1, b1 = self.folded_first_layer(ew, eb, ws[0], bs[0])
-        x = self.joint_input(obs, act)[None] * self.keep                          # (A, B, in)
+        w1 = tape.weights[0]
         w_own = w1[torch.arange(self.num_agents, device=w1.device)[:, None], self.own_rows]  # (A, act, H)
-        offset = torch.baddbmm(b1, x, w1)           # (A, B, H): first layer without the own action
-        return stacked_mlp(own_act, [w_own, *ws[1:]], [offset, *bs[1:]]).squeeze(-1)
+        return stacked_mlp_backward(g.unsqueeze(-1), tape.inputs, tape.weights, param_grads=False,
+                                    input_weight=w_own)[2]

@@ -23,8 +23,10 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import pandas as pd
 
+from ..atomic import read_json
 from ..config import Config, load_config
 from ..errors import InputFileError, UavsecError
+from ..sweep import SWEEP_FILE, read_sweep_file
 from .style import SCHEME_ORDER
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -107,7 +109,9 @@ class RunData:
         return agents_of(self.config)
 
     def clustering(self) -> "Clustering":
-        from ..clustering import load_clustering  # scikit-learn: imported only when needed
+        from ..clustering import (
+            load_clustering,  # scikit-learn: imported only when needed
+        )
         return load_clustering(self.path / "clusters.json")
 
     def scenario(self) -> "Scenario":
@@ -123,10 +127,7 @@ class RunData:
         path = self.path / "eval" / "summary.json"
         if not path.exists():
             raise InputFileError(self._eval_hint())
-        try:
-            return json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputFileError(f"{path}: not valid JSON ({exc})") from None
+        return read_json(path)
 
     def has_summary(self) -> bool:
         return (self.path / "eval" / "summary.json").exists()
@@ -181,16 +182,9 @@ class Trial:
 def read_sweep(sweep_dir: str | Path) -> list[Trial]:
     """The ``done`` trials of ``SWEEP/sweep.json`` whose folder exists."""
     sweep_dir = Path(sweep_dir)
-    path = sweep_dir / "sweep.json"
-    try:
-        data = json.loads(path.read_text())
-        rows = data["trials"]
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: not found") from None
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
-        raise InputFileError(f"{path}: not a uavsec sweep file ({exc.__class__.__name__}: {exc})") from None
+    path = sweep_dir / SWEEP_FILE
     trials = []
-    for i, row in enumerate(rows):
+    for i, row in enumerate(read_sweep_file(sweep_dir)["trials"]):
         try:
             if row.get("status", "done") != "done":
                 continue

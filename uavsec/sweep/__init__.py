@@ -27,6 +27,18 @@ set their thread count before torch starts its thread pools.
 """
 from __future__ import annotations
 
+from .backends import (  # noqa: F401
+    RAY_MISSING,
+    LocalBackend,
+    RayBackend,
+    default_workers,
+    make_backend,
+    run_trial,
+)
+from .runner import (  # noqa: F401
+    SweepResult,
+    run_sweep,
+)
 from .spec import (  # noqa: F401
     EVAL_METRICS,
     STATUSES,
@@ -36,29 +48,17 @@ from .spec import (  # noqa: F401
     SWEEP_VERSION,
     TRAIN_METRICS,
     GridAxis,
+    SweepSpec,
+    Trial,
     parse_grid,
     parse_schemes,
     parse_seeds,
-    SweepSpec,
-    Trial,
 )
 from .store import (  # noqa: F401
     load_spec,
     read_sweep_file,
     trial_state,
     write_sweep_file,
-)
-from .backends import (  # noqa: F401
-    RAY_MISSING,
-    default_workers,
-    LocalBackend,
-    make_backend,
-    RayBackend,
-    run_trial,
-)
-from .runner import (  # noqa: F401
-    run_sweep,
-    SweepResult,
 )
 from .summary import (  # noqa: F401
     aggregate,

@@ -6,7 +6,6 @@ and must set their thread count before torch starts its thread pools.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import socket
 import time
@@ -15,7 +14,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..atomic import write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..config import config_from_dict
 from ..errors import ConfigError, UavsecError
 from .spec import EVAL_METRICS
@@ -100,7 +99,7 @@ def run_trial(task: dict) -> dict:
         if state != "done":
             evaluate_run(run_dir, force=True)
         out["eval_s"] = time.time() - t_eval
-        summary = json.loads((run_dir / "eval" / "summary.json").read_text())
+        summary = read_json(run_dir / "eval" / "summary.json")
         out["eval"] = {m: float(summary[m]) for m in EVAL_METRICS}
         out["status"] = "done"
     except KeyboardInterrupt:

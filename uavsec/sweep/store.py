@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from .. import __version__
-from ..atomic import write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..errors import InputFileError, UavsecError
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
 
@@ -20,12 +20,7 @@ def _now() -> str:
 def read_sweep_file(sweep_dir: str | Path) -> dict:
     """The parsed sweep.json (one-line InputFileError if missing or malformed)."""
     path = Path(sweep_dir) / SWEEP_FILE
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: not found; {Path(sweep_dir)} is not a sweep (make one with `uavsec sweep`)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: malformed JSON ({exc})") from None
+    data = read_json(path, missing=f"{Path(sweep_dir)} is not a sweep (make one with `uavsec sweep`)")
     if not isinstance(data, dict) or data.get("format") != SWEEP_FORMAT or not isinstance(data.get("trials"), list):
         raise InputFileError(f"{path}: not a uavsec sweep file")
     if data.get("version") != SWEEP_VERSION:

@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..atomic import write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 from .spec import EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
 from .store import read_sweep_file
@@ -44,12 +43,7 @@ def trial_summary(run_dir: Path) -> dict[str, float | None]:
     rows = read_metrics_rows(run_dir / "metrics.csv")
     out: dict[str, float | None] = {f"train_{m}": _mean_last_tenth(rows, m) for m in TRAIN_METRICS}
     path = run_dir / "eval" / "summary.json"
-    summ: dict = {}
-    if path.exists():
-        try:
-            summ = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise InputFileError(f"{path}: malformed JSON ({exc})") from None
+    summ: dict = read_json(path) if path.exists() else {}
     for m in EVAL_METRICS:
         out[f"eval_{m}"] = float(summ[m]) if m in summ else None
     out["episodes"] = len(rows)
