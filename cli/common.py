@@ -6,7 +6,8 @@ from typing import Any, Callable
 import click
 from click.core import ParameterSource
 
-from uavsec.config import Config, load_config, parse_set, read_toml
+from uavsec.config import SCHEMES, Config, load_config, parse_set, read_toml
+from uavsec.errors import UavsecError
 
 
 def config_options(func: Callable) -> Callable:
@@ -50,3 +51,15 @@ def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed:
 
 def echo_path(label: str, path: Any) -> None:
     click.echo(f"{label:<14} {path}")
+
+
+def parse_runs(items: tuple[str, ...]) -> dict[str, str]:
+    """``--run SCHEME=DIR`` options -> {scheme: dir}; one-line error for a malformed one."""
+    out = {}
+    for item in items:
+        scheme, sep, path = item.partition("=")
+        scheme = scheme.strip().lower()
+        if not sep or scheme not in SCHEMES or not path.strip():
+            raise UavsecError(f"--run {item!r}: expected SCHEME=DIR with SCHEME one of {', '.join(SCHEMES)}")
+        out[scheme] = path.strip()
+    return out

@@ -25,6 +25,7 @@ COMMANDS = {
     "plot": "plot_cmd",
     "reproduce": "reproduce_cmd",
     "sweep": "sweep_cmd",
+    "claims": "claims_cmd",
 }
 # one-line help shown by `uavsec --help` without importing torch and friends
 SUMMARIES = {
@@ -36,6 +37,7 @@ SUMMARIES = {
     "plot": "Regenerate Figs. 3-10 and the benchmark comparison from saved runs.",
     "reproduce": "cluster -> train (3 schemes) -> eval -> plot -> claims, resumable.",
     "sweep": "Many seeds / scenario grids on a local pool or Ray.",
+    "claims": "Recompute the paper's eight Section IV claims from saved runs.",
 }
 
 

@@ -3,22 +3,13 @@ from __future__ import annotations
 
 import click
 
-from uavsec.errors import UavsecError
+from uavsec.config import SCHEMES
+
+from .common import parse_runs
 
 NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10a", "fig10b", "fig10c",
          "bench", "sweep", "all")
-SCHEMES = ("sctpd", "ben1", "ben2")
 
-
-def _parse_runs(items: tuple[str, ...]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        scheme, sep, path = item.partition("=")
-        scheme = scheme.strip().lower()
-        if not sep or scheme not in SCHEMES or not path.strip():
-            raise UavsecError(f"--run {item!r}: expected SCHEME=DIR with SCHEME one of {', '.join(SCHEMES)}")
-        out[scheme] = path.strip()
-    return out
 
 
 @click.command("plot")
@@ -57,7 +48,7 @@ def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], o
     from uavsec.plots.style import parse_formats
 
     formats = parse_formats(fmt)
-    runset = find_runs(runs_dir, explicit=_parse_runs(run_items))
+    runset = find_runs(runs_dir, explicit=parse_runs(run_items))
     paths = make_figures(names, runset, out_dir, formats=formats, window=window, scheme=scheme)
     if runset.note:
         click.echo(f"note: {runset.note}", err=True)

@@ -288,6 +288,10 @@ CASES: dict[str, Case] = {
                              ["run", "--resume", "--force"], _copy_run()),
     "out_cluster_under_file": Case(["cluster", "--out", "{T}/f/layout"], ["f", "is a file"], _write("f", "x")),
     "out_bench_all_missing_runs": Case(["eval", "--bench", "all", "--runs-dir", "{T}/none"], ["none", "uavsec train"]),
+    "out_claims_no_runs": Case(["claims", "--runs-dir", "{T}/none"], ["none", "uavsec train"]),
+    "out_claims_under_file": Case(["claims", "--run", "sctpd={RUN}", "--out", "{T}/f/claims.md"], ["f", "is a file"],
+                                  _write("f", "x")),
+    "cli_claims_bad_run": Case(["claims", "--run", "ben3=x"], ["--run", "ben3=x", "sctpd"]),
     "out_not_writable": Case([*EXPORT, "{T}/ro/tables"], ["ro", "not writable"], _unwritable,
                              extra={"needs_non_root": True}),
 }

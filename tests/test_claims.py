@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uavsec.claims import Claim, claims_markdown, evaluate_claims
+from uavsec.claims import Claim, claims_markdown, claims_report, evaluate_claims, evaluate_claims_per_seed
 
 N = 100  # episodes; first / last 10% = 10 episodes
 
@@ -141,3 +141,41 @@ def test_markdown_table():
     assert len(lines) == 10
     assert lines[3].startswith("| 2 | Fairness of SCTPD and Ben2 well above Ben1 | not held |")
     assert lines[2].split(" | ")[2] == "held"
+
+
+def test_claims_per_seed_pair_seed_s_of_every_scheme():
+    """Seed 0 is paper-like, seed 1 has SCTPD at 8 m/s and Ben2's fairness at Ben1's: the
+    averaged speed (11.5 and 8 -> 9.75) still holds, fairness holds on seed 0 only, and a seed
+    that one scheme lacks is not judged alone."""
+    seeds = {"sctpd": {0: table("sctpd", avg_speed=11.5), 1: table("sctpd", avg_speed=8.0)},
+             "ben1": {0: table("ben1"), 1: table("ben1"), 7: table("ben1")},
+             "ben2": {0: table("ben2"), 1: table("ben2", avg_fairness=0.6)}}
+    per = evaluate_claims_per_seed(seeds)
+    assert sorted(per) == [0, 1]
+    assert all(c.held for c in per[0])
+    assert held(per[1]) == {**{i: True for i in range(1, 9)}, 2: False, 4: False}
+    md = claims_report(seeds).strip().splitlines()
+    assert md[0].endswith("| Measured | Held per seed |") and md[1] == "|---|---|---|---|---|"
+    assert md[3].startswith("| 2 |") and md[3].endswith("| 1/2 (seed 0) |")
+    assert md[5].startswith("| 4 | Average speed") and "| held |" in md[5] and md[5].endswith("| 1/2 (seed 0) |")
+    assert md[2].endswith("| 2/2 (seed 0, 1) |")
+    one = claims_report({s: {0: m[0]} for s, m in seeds.items()}).splitlines()[0]
+    assert one == "| # | Claim (paper, Sec. IV) | Result | Measured |"  # one seed: no per-seed column
+
+
+def test_claims_command_on_the_committed_runs(tmp_path):
+    """`uavsec claims` reads the committed paper-profile runs (figures/data) and writes the table."""
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    from uavsec.cli.main import cli
+
+    data = Path(__file__).resolve().parents[1] / "figures" / "data"
+    out = tmp_path / "claims.md"
+    res = CliRunner().invoke(cli, ["claims", "--runs-dir", str(data), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    lines = out.read_text().strip().splitlines()
+    assert len(lines) == 10 and lines[0].startswith("| # | Claim")
+    assert lines[3].startswith("| 2 | Fairness of SCTPD and Ben2 well above Ben1 | held |")
+    assert out.read_text() in res.output

@@ -389,10 +389,10 @@ def test_helper_tables_match_the_exporter(tmp_path):
 
 
 def test_run_option(tmp_path):
-    from uavsec.cli.plot_cmd import _parse_runs
-    assert _parse_runs(("ben2=runs/x",)) == {"ben2": "runs/x"}
+    from uavsec.cli.common import parse_runs
+    assert parse_runs(("ben2=runs/x",)) == {"ben2": "runs/x"}
     with pytest.raises(UavsecError, match="expected SCHEME=DIR"):
-        _parse_runs(("ben3=runs/x",))
+        parse_runs(("ben3=runs/x",))
     run = write_run(tmp_path / "elsewhere" / "mine", "ben2", episodes=2)
     rs = find_runs(tmp_path / "runs", explicit={"ben2": run.path})
     assert rs.require("ben2")[0].path == run.path and not rs.has("sctpd")

@@ -221,10 +221,33 @@ def evaluate_claims(metrics: Metrics, scheme: str = "sctpd") -> list[Claim]:
     return out
 
 
-def claims_markdown(claims: Sequence[Claim]) -> str:
-    """The claims as a Markdown table: number, claim, held / not held, measured numbers."""
-    lines = ["| # | Claim (paper, Sec. IV) | Result | Measured |", "|---|---|---|---|"]
-    for c in claims:
+def evaluate_claims_per_seed(metrics: Mapping[str, Mapping[int, pd.DataFrame]],
+                             scheme: str = "sctpd") -> dict[int, list[Claim]]:
+    """The eight claims on each seed alone (seed s of every scheme together), for the seeds
+    that every scheme has: how robust a seed-averaged verdict is."""
+    per = [set(m) for m in metrics.values() if m]
+    seeds = sorted(set.intersection(*per)) if per else []
+    return {seed: evaluate_claims({s: [m[seed]] for s, m in metrics.items() if m}, scheme) for seed in seeds}
+
+
+def claims_markdown(claims: Sequence[Claim], per_seed: Mapping[int, Sequence[Claim]] | None = None) -> str:
+    """The claims as a Markdown table: number, claim, held / not held, measured numbers; with
+    ``per_seed`` (several seeds) also the seeds on which each claim holds alone."""
+    seeds = sorted(per_seed) if per_seed and len(per_seed) > 1 else []
+    head = "| # | Claim (paper, Sec. IV) | Result | Measured |" + (" Held per seed |" if seeds else "")
+    lines = [head, "|---|---|---|---|" + ("---|" if seeds else "")]
+    for i, c in enumerate(claims):
         ev = c.evidence.replace("|", "\\|")
-        lines.append(f"| {c.id} | {c.text} | {'held' if c.held else 'not held'} | {ev} |")
+        row = f"| {c.id} | {c.text} | {'held' if c.held else 'not held'} | {ev} |"
+        if seeds:
+            held = [s for s in seeds if per_seed[s][i].held]
+            row += f" {len(held)}/{len(seeds)}" + (f" (seed {', '.join(map(str, held))})" if held else "") + " |"
+        lines.append(row)
     return "\n".join(lines) + "\n"
+
+
+def claims_report(seed_tables: Mapping[str, Mapping[int, pd.DataFrame]], scheme: str = "sctpd") -> str:
+    """The Markdown claims table of ``scheme -> seed -> metrics table``: claims judged on the
+    seed-averaged curves, plus (several seeds) on which seeds each holds alone."""
+    averaged = evaluate_claims({s: list(m.values()) for s, m in seed_tables.items()}, scheme)
+    return claims_markdown(averaged, evaluate_claims_per_seed(seed_tables, scheme))

@@ -91,12 +91,11 @@ def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Pa
             log(f"eval {scheme}: up to date")
         runs[scheme] = run
     bench_dir = evaluate_all(runs_dir)
-    from .claims import claims_markdown, evaluate_claims
+    from .claims import claims_report
     from .plots import plot_all
 
     figures = plot_all(runs, Path(figures_dir))
-    metrics = {s: [pd.read_csv(RunFiles(r).metrics)] for s, r in runs.items()}
-    claims = claims_markdown(evaluate_claims(metrics))
+    claims = claims_report({s: {0: pd.read_csv(RunFiles(r).metrics)} for s, r in runs.items()})
     return ReproduceResult(runs=runs, figures=figures, bench_md=bench_dir / "bench.md", claims_md=claims)
 
 
@@ -104,7 +103,7 @@ def reproduce_seeds(seeds: int, *, profile: str | None, overrides: tuple[str, ..
                     config_path: str | None = None, runs_dir: str | Path = "runs",
                     figures_dir: str | Path = "figures", progress: bool = True) -> ReproduceResult:
     """Several seeds per scheme: a resumable sweep in RUNS/reproduce-seeds, figures with 95% bands."""
-    from .claims import claims_markdown, evaluate_claims
+    from .claims import claims_report
     from .plots import make_figures
     from .plots.runs import find_runs
     from .sweep import SweepSpec, run_sweep
@@ -115,6 +114,6 @@ def reproduce_seeds(seeds: int, *, profile: str | None, overrides: tuple[str, ..
     run_sweep(spec, sweep_dir, progress=progress)
     runset = find_runs(sweep_dir)
     figures = make_figures(["all"], runset, Path(figures_dir))
-    claims = claims_markdown(evaluate_claims(runset.metrics(runset.schemes())))
+    claims = claims_report(runset.metrics_by_seed(runset.schemes()))
     return ReproduceResult(runs={s: sweep_dir for s in runset.schemes()}, figures=figures,
                            bench_md=None, claims_md=claims)

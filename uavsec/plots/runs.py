@@ -241,6 +241,10 @@ class RunSet:
         """scheme -> metrics tables of its seeds, for every scheme in ``schemes`` (all required)."""
         return {s: [r.metrics for r in self.require(s)] for s in schemes}
 
+    def metrics_by_seed(self, schemes: Sequence[str]) -> dict[str, dict[int, pd.DataFrame]]:
+        """scheme -> seed -> metrics table, for the schemes of ``schemes`` that have runs."""
+        return {s: {r.seed: r.metrics for r in self.require(s)} for s in schemes if self.has(s)}
+
 
 def _scheme_of(run_dir: Path) -> str | None:
     try:

@@ -1,0 +1,49 @@
+"""`uavsec claims`: the paper's eight Section IV claims recomputed from saved runs."""
+from __future__ import annotations
+
+import click
+
+from uavsec.config import SCHEMES
+from uavsec.errors import UavsecError
+
+from .common import echo_path, parse_runs
+
+
+@click.command("claims")
+@click.option("--runs-dir", default="runs", show_default=True, type=click.Path(file_okay=False),
+              help="Where to find runs: a runs folder (<dir>/<scheme>*/), a sweep folder (sweep.json) or figures/data.")
+@click.option("--run", "run_items", multiple=True, metavar="SCHEME=DIR",
+              help="Use this run folder for SCHEME (repeatable), e.g. --run ben2=runs/ben2_long.")
+@click.option("--scheme", default="sctpd", show_default=True, type=click.Choice(SCHEMES),
+              help="Scheme on which claims 4-8 (speed, violations, losses, arrival) are judged.")
+@click.option("--out", "out_file", default=None, type=click.Path(dir_okay=False),
+              help="Also write the table to this Markdown file (atomically).")
+def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: str | None) -> None:
+    """Print the claims table: held / not held, with the measured numbers.
+
+    Claims are judged on the training metrics (metrics.csv) of every scheme's
+    runs; several seeds are averaged episode by episode, and a last column says
+    on which seeds each claim holds alone. Criteria: `uavsec.claims` docstring
+    and docs/reproduction.md.
+
+    \b
+    Examples:
+      uavsec claims                               # runs/<scheme>/
+      uavsec claims --runs-dir figures/data       # the committed paper-profile runs
+      uavsec claims --runs-dir runs/sweep --out claims.md
+    """
+    from uavsec.atomic import write_text_atomic
+    from uavsec.claims import claims_report
+    from uavsec.plots.runs import find_runs
+
+    runset = find_runs(runs_dir, explicit=parse_runs(run_items))
+    if not runset.schemes():
+        raise UavsecError(f"no runs in {runs_dir}: train some with `uavsec train --scheme S` or `uavsec reproduce`")
+    table = claims_report(runset.metrics_by_seed(runset.schemes()), scheme)
+    if out_file:
+        write_text_atomic(out_file, table)  # first, so a bad --out prints nothing but its error
+    if runset.note:
+        click.echo(f"note: {runset.note}", err=True)
+    click.echo(table, nl=False)
+    if out_file:
+        echo_path("table", out_file)
