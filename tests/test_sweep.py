@@ -309,3 +309,34 @@ def test_ray_backend_two_tiny_trials(local_sweep: Path, tmp_path: Path) -> None:
     import ray
 
     assert not ray.is_initialized()  # the local Ray started for the sweep is shut down
+
+
+def test_trials_start_seed_by_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The scheduler hands out every scheme of seed 0 before any trial of seed 1, so a sweep cut
+    short still compares all schemes at the seeds it reached (a fake backend records the order)."""
+    import uavsec.sweep.runner as runner
+
+    started: list[str] = []
+
+    class Recorder:
+        capacity = 1
+
+        def submit(self, task: dict, gpus: float = 0) -> int:
+            started.append(Path(task["run_dir"]).name)
+            return len(started)
+
+        def wait(self, handles: list, timeout: float) -> list:
+            return list(handles)
+
+        def result(self, handle: int) -> dict:
+            return {"status": "failed", "error": "not run (recorder)"}
+
+        def close(self, abort: bool = False) -> None:
+            pass
+
+    monkeypatch.setattr(runner, "make_backend", lambda *a, **k: Recorder())
+    spec = sw.SweepSpec.build("sctpd,ben2", "0-1", episodes=1)
+    result = sw.run_sweep(spec, tmp_path / "sw", progress=False)
+    assert started == ["sctpd-s0", "ben2-s0", "sctpd-s1", "ben2-s1"]
+    assert [t.name for t in result.trials] == ["sctpd-s0", "sctpd-s1", "ben2-s0", "ben2-s1"]  # sweep.json order
+    assert result.count("failed") == 4
