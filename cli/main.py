@@ -83,7 +83,9 @@ def cli(ctx: click.Context, debug: bool) -> None:
       uavsec train --scheme sctpd        # MADDPG (SCTPD) into runs/sctpd/
       uavsec eval --bench all            # evaluate SCTPD, Ben1, Ben2 -> comparison table
       uavsec plot fig10                  # figures into figures/
+      uavsec claims                      # the paper's Section IV claims on runs/<scheme>/
       uavsec reproduce --profile quick   # everything above, resumable
+      uavsec sweep --seeds 0-2 --profile quick   # several seeds / grids -> runs/sweep/
     """
     if debug:
         os.environ["UAVSEC_DEBUG"] = "1"

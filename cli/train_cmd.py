@@ -1,8 +1,11 @@
 """`uavsec train`: train SCTPD or a benchmark with MADDPG."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
+from uavsec.config import Config, load_config
 from uavsec.train import PROFILES, apply_profile, default_run_dir, train
 
 from .common import config_options, echo_path, resolve_config
@@ -15,17 +18,22 @@ SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
               help="sctpd (fair scheduling + jammer), ben1 (max-rate scheduling, reward on total secrecy "
                    "throughput), ben2 (fair scheduling, no jammer). Default: the config's scheme (sctpd).")
 @click.option("--episodes", type=int, default=None, help="Training episodes (overrides the profile).")
-@click.option("--seed", type=int, default=None, help="Seed of clustering, networks, noise and replay (default 0).")
+@click.option("--seed", type=int, default=None,
+              help="Seed of clustering, networks, noise and replay (default: the config's seed, 0).")
 @click.option("--profile", type=click.Choice(list(PROFILES)), default=None,
               help=f"quick = {PROFILES['quick']['episodes']} episodes (minutes), paper = 1000 episodes (hours). "
                    "Default: the config's train.episodes (1000).")
 @config_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Run directory (default runs/<scheme>/, where eval and plot look).")
-@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--resume", is_flag=True,
+              help="Continue the run in --out from its last checkpoint with the run's config.toml: to the "
+                   "--episodes / --profile given now, else to the run's own target; --scheme defaults to "
+                   "the run's.")
 @click.option("--force", is_flag=True, help="Replace an existing run in --out.")
-@click.option("--device", default=None, help="cpu (default) or cuda.")
-@click.option("--threads", type=int, default=None, help="torch threads (0 = all cores).")
+@click.option("--device", default=None, help="cpu or cuda (default: the config's train.device, cpu).")
+@click.option("--threads", type=int, default=None,
+              help="torch threads, 0 = all cores (default: the config's train.threads, 0).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def command(scheme: str | None, episodes: int | None, seed: int | None, profile: str | None, config_path: str | None,
             overrides: tuple[str, ...], out_dir: str | None, resume: bool, force: bool, device: str | None,
@@ -35,10 +43,16 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     Writes RUN/config.toml, clusters.json, metrics.csv (one row per episode),
     checkpoint.pt (every train.checkpoint_every episodes and at the end) and
     policy.pt. Ctrl-C finishes the current episode, checkpoints and stops;
-    `--resume` continues to the same result as an uninterrupted run.
+    `uavsec train --resume --out RUN` continues to the same result as an
+    uninterrupted run (give --episodes N to extend it instead).
     """
     extra = [f"train.device=\"{device}\""] if device else []
     extra += [f"train.threads={threads}"] if threads is not None else []
+    stored = _stored_run_config(out_dir) if resume else None
+    if stored is not None:  # resuming: what the command does not say comes from the run itself
+        scheme = scheme or stored.scheme
+        if episodes is None and profile is None and not _sets(overrides, "train.episodes"):
+            episodes = stored.train.episodes
     cfg = resolve_config(config_path, overrides + tuple(extra), scheme=scheme, seed=seed)
     apply_profile(cfg, profile)
     if episodes is not None:
@@ -52,3 +66,14 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     if not (run / "policy.pt").exists():  # stopped by Ctrl-C after a checkpoint
         click.echo(f"stopped early; continue with `uavsec train --resume --scheme {cfg.scheme} --out {run}`", err=True)
         raise SystemExit(130)
+
+
+def _stored_run_config(out_dir: str | None) -> Config | None:
+    """The configuration of the run in ``out_dir`` (its config.toml), or None if there is none."""
+    path = Path(out_dir) / "config.toml" if out_dir else None
+    return load_config(path) if path is not None and path.is_file() else None
+
+
+def _sets(overrides: tuple[str, ...], key: str) -> bool:
+    """Whether one of the ``--set`` overrides assigns ``key``."""
+    return any(o.partition("=")[0].strip() == key for o in overrides)

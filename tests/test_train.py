@@ -106,3 +106,21 @@ def test_resume_rejects_other_scheme(tmp_path: Path) -> None:
     train(tiny("ben1", episodes=2), tmp_path / "r", progress=False, stop_after=1)
     with pytest.raises(UavsecError, match="is a ben1 run"):
         train(tiny("sctpd", episodes=2), tmp_path / "r", progress=False, resume=True)
+
+
+def test_cli_resume_keeps_the_runs_scheme_and_target(tmp_path: Path) -> None:
+    """`uavsec train --resume --out RUN` alone continues a ben1 run to its own 3 episodes (not the
+    default scheme sctpd or the default 1000 episodes); --episodes extends it."""
+    from click.testing import CliRunner
+
+    from uavsec.cli.main import cli
+
+    run = tmp_path / "ben1"
+    train(tiny("ben1", episodes=3), run, progress=False, stop_after=1)
+    res = CliRunner().invoke(cli, ["train", "--resume", "--out", str(run), "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert list(pd.read_csv(run / "metrics.csv")["episode"]) == [1, 2, 3]
+    assert load_config(run / "config.toml").scheme == "ben1"
+    res = CliRunner().invoke(cli, ["train", "--resume", "--episodes", "4", "--out", str(run), "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert len(pd.read_csv(run / "metrics.csv")) == 4
