@@ -57,6 +57,6 @@ def fair_secrecy_throughput(factor: np.ndarray, secrecy: np.ndarray, scheduled: 
 
 
 def total_secrecy_throughput(secrecy: np.ndarray, scheduled: np.ndarray, slot_s: float) -> float:
-    """Ben1's per-slot total secrecy throughput, sum_m b_{m,u} R^sec_{m,u} delta_t (eqn totalsecthroughput)."""
+    """Ben1's per-slot total secrecy throughput, sum_m b_{m,u} R^sec_{m,u} delta_t (label totalsecthroughput)."""
     sel = scheduled[scheduled >= 0]
     return float(secrecy[sel].sum() * slot_s)
