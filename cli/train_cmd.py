@@ -1,12 +1,10 @@
 """`uavsec train`: train SCTPD or a benchmark with MADDPG."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from uavsec.config import Config, load_config
-from uavsec.train import PROFILES, apply_profile, default_run_dir, train
+from uavsec.config import parse_set
+from uavsec.train import PROFILES, RunFiles, apply_profile, default_run_dir, load_run_config, train
 
 from .common import config_options, echo_path, resolve_config
 
@@ -48,10 +46,10 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     """
     extra = [f"train.device=\"{device}\""] if device else []
     extra += [f"train.threads={threads}"] if threads is not None else []
-    stored = _stored_run_config(out_dir) if resume else None
-    if stored is not None:  # resuming: what the command does not say comes from the run itself
+    if resume and out_dir and RunFiles(out_dir).config.is_file():  # what the command does not say: the run's
+        stored = load_run_config(out_dir)
         scheme = scheme or stored.scheme
-        if episodes is None and profile is None and not _sets(overrides, "train.episodes"):
+        if episodes is None and profile is None and ["train", "episodes"] not in [parse_set(o)[0] for o in overrides]:
             episodes = stored.train.episodes
     cfg = resolve_config(config_path, overrides + tuple(extra), scheme=scheme, seed=seed)
     apply_profile(cfg, profile)
@@ -64,16 +62,5 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     echo_path("run", run)
     echo_path("metrics", run / "metrics.csv")
     if not (run / "policy.pt").exists():  # stopped by Ctrl-C after a checkpoint
-        click.echo(f"stopped early; continue with `uavsec train --resume --scheme {cfg.scheme} --out {run}`", err=True)
+        click.echo(f"stopped early; continue with `uavsec train --resume --out {run}`", err=True)
         raise SystemExit(130)
-
-
-def _stored_run_config(out_dir: str | None) -> Config | None:
-    """The configuration of the run in ``out_dir`` (its config.toml), or None if there is none."""
-    path = Path(out_dir) / "config.toml" if out_dir else None
-    return load_config(path) if path is not None and path.is_file() else None
-
-
-def _sets(overrides: tuple[str, ...], key: str) -> bool:
-    """Whether one of the ``--set`` overrides assigns ``key``."""
-    return any(o.partition("=")[0].strip() == key for o in overrides)

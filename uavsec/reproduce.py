@@ -95,7 +95,7 @@ def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Pa
     from .plots import plot_all
 
     figures = plot_all(runs, Path(figures_dir))
-    claims = claims_report({s: {0: pd.read_csv(RunFiles(r).metrics)} for s, r in runs.items()})
+    claims = claims_report({s: {base.seed: pd.read_csv(RunFiles(r).metrics)} for s, r in runs.items()})
     return ReproduceResult(runs=runs, figures=figures, bench_md=bench_dir / "bench.md", claims_md=claims)
 
 

@@ -165,7 +165,7 @@ class MADDPG:
 
     @torch.no_grad()
     def critic_step(self, batch: Batch) -> Tensor:
-        """Adam step of every critic on its TD error; returns the per-agent critic loss (A,).
+        """Adam step of every critic on its TD error (alg:algorithm1); returns the per-agent critic loss (A,).
 
         Gradient by hand: ``dL_i/dQ_i = 2 w_i (Q_i - y_i) / sum_b w_ib``, then
         back through the critic MLP (:meth:`StackedCritic.param_grads`).
@@ -182,7 +182,7 @@ class MADDPG:
 
     @torch.no_grad()
     def actor_step(self, batch: Batch) -> Tensor:
-        """Adam step of every actor through its (fixed) critic; returns the per-agent actor loss (A,).
+        """Adam step of every actor through its (fixed) critic (alg:algorithm1); returns the per-agent actor loss (A,).
 
         Gradient by hand: ``dL_i/dQ_i = -w_i / sum_b w_ib``, back through critic
         i to agent i's own action only (:meth:`StackedCritic.own_act_grad`; no
@@ -198,11 +198,11 @@ class MADDPG:
 
     @torch.no_grad()
     def soft_update(self) -> None:
-        """theta' <- theta' + tau (theta - theta'), all target tensors in one foreach call."""
+        """theta' <- theta' + tau (theta - theta') (alg:algorithm1), all target tensors in one foreach call."""
         torch._foreach_lerp_(self._target, self._online, self.cfg.tau)
 
     def step_update(self, buffer: ReplayBuffer) -> bool:
-        """Algorithm 1's inner loop: once the buffer holds a batch, ``updates_per_step`` updates."""
+        """Algorithm 1's inner loop (alg:algorithm1): once the buffer holds a batch, ``updates_per_step`` updates."""
         if len(buffer) < self.cfg.batch_size:
             return False
         for _ in range(self.cfg.updates_per_step):

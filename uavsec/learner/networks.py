@@ -48,13 +48,9 @@ def _uniform(gen: torch.Generator, shape: tuple[int, ...], bound: float) -> nn.P
     return nn.Parameter((torch.rand(shape, generator=gen) * 2.0 - 1.0) * bound)
 
 
-def stacked_mlp(x: Tensor, weights: Sequence[Tensor], biases: Sequence[Tensor]) -> Tensor:
-    """``x (A, B, in) -> (A, B, out)``: ReLU hidden layers, linear output, agent a using ``weights[l][a]``."""
-    return stacked_mlp_taped(x, weights, biases)[0]
-
-
 def stacked_mlp_taped(x: Tensor, weights: Sequence[Tensor], biases: Sequence[Tensor]) -> tuple[Tensor, list[Tensor]]:
-    """:func:`stacked_mlp`, also returning the input of every layer (what :func:`stacked_mlp_backward` needs).
+    """``x (A, B, in) -> (A, B, out)`` (ReLU hidden layers, linear output, agent a using ``weights[l][a]``)
+    and the input of every layer (what :func:`stacked_mlp_backward` needs).
 
     One ``baddbmm`` per layer (biases ``(A, 1, out)``), ReLU in place. These are
     plain differentiable ops, so autograd works through it; the learner runs it
@@ -240,6 +236,7 @@ class StackedCritic(StackedNet):
         # columns of the joint input (and rows of critic i's first layer) holding agent i's own action
         own = A * obs_dim + torch.arange(A)[:, None] * act_dim + torch.arange(act_dim)[None, :]
         self.register_buffer("own_rows", own, persistent=False)                     # (A, act)
+        self.register_buffer("agent_idx", torch.arange(A)[:, None], persistent=False)  # (A, 1): gathers W_own_i
 
     def joint_input(self, obs: Tensor, act: Tensor) -> Tensor:
         """``obs (B, A, obs_dim)``, ``act (B, A, act_dim)`` -> ``(B, A*obs_dim + A*act_dim)``."""
@@ -283,6 +280,6 @@ class StackedCritic(StackedNet):
         gradient is computed.
         """
         w1 = tape.weights[0]
-        w_own = w1[torch.arange(self.num_agents, device=w1.device)[:, None], self.own_rows]  # (A, act, H)
+        w_own = w1[self.agent_idx, self.own_rows]                                  # (A, act, H)
         return stacked_mlp_backward(g.unsqueeze(-1), tape.inputs, tape.weights, param_grads=False,
                                     input_weight=w_own)[2]

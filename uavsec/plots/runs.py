@@ -109,9 +109,7 @@ class RunData:
         return agents_of(self.config)
 
     def clustering(self) -> "Clustering":
-        from ..clustering import (
-            load_clustering,  # scikit-learn: imported only when needed
-        )
+        from ..clustering import load_clustering  # noqa: PLC0415 (scikit-learn: imported only when needed)
         return load_clustering(self.path / "clusters.json")
 
     def scenario(self) -> "Scenario":
