@@ -8,14 +8,17 @@ episodes, Ben1/Ben2 differences, observation layout, finished UAVs, and the Para
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
 from uavsec.config import load_config
-from uavsec.env import SecureUavEnv, SlotRecord
+from uavsec.env import SecureUavEnv
 from uavsec.errors import UavsecError
 from uavsec.pz_env import UavSecParallelEnv
 from uavsec.scenario import build_scenario
@@ -263,6 +266,48 @@ def test_reference_scenarios_exercise_the_latch(overrides):
     assert latched.any() and served.sum() >= 2
 
 
+# ------------------------------------------------------------------ golden episodes
+
+GOLDEN_DIR = Path(__file__).with_name("data")
+
+
+def _golden():
+    spec = importlib.util.spec_from_file_location("golden_episodes", GOLDEN_DIR / "golden_episodes.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod, np.load(GOLDEN_DIR / "golden_episodes.npz")
+
+
+GOLDEN, GOLDEN_DATA = _golden()
+GOLDEN_INDEX = json.loads(str(GOLDEN_DATA["index"]))
+
+
+def golden_deviation(entry) -> float:
+    """Replay one stored episode; assert the same flags and schedule; return the worst relative deviation."""
+    name = entry["name"]
+    env = GOLDEN.make_env(entry["run"], entry["overrides"])
+    got = GOLDEN.fly(env, GOLDEN_DATA[f"{name}/cmds"])
+    assert len(got["reward"]) == entry["slots"], name
+    worst = 0.0
+    for key, value in got.items():
+        want = GOLDEN_DATA[f"{name}/{key}"]
+        assert value.shape == want.shape, f"{name}: {key}"
+        if want.dtype.kind in "biu":
+            np.testing.assert_array_equal(value, want, err_msg=f"{name}: {key}")
+            continue
+        np.testing.assert_allclose(value, want, rtol=1e-9, atol=1e-12, err_msg=f"{name}: {key}")
+        scale = np.maximum(np.abs(want), 1e-12)
+        worst = max(worst, float(np.max(np.abs(value - want) / scale, initial=0.0)))
+    return worst
+
+
+@pytest.mark.parametrize("entry", GOLDEN_INDEX, ids=[e["name"] for e in GOLDEN_INDEX])
+def test_whole_episodes_equal_the_golden_ones(entry):
+    # positions, energy, rates, schedule, latch, fairness, rewards and observations of every slot, as the
+    # environment produced them before its step was rebuilt from the per-equation functions (issue 13)
+    assert golden_deviation(entry) <= 1e-9
+
+
 # ------------------------------------------------------------------ episode rules
 
 def test_hovering_uav_lasts_78_slots():
@@ -392,14 +437,6 @@ def test_records_are_not_changed_by_later_steps():
         env.step(*env.commands_from_actions(np.ones((3, 3))))
     for name, value in frozen.items():
         np.testing.assert_array_equal(getattr(first, name), value, err_msg=name)
-
-
-def test_slot_record_field_order_is_the_positional_contract():
-    # env.step builds SlotRecord positionally for speed: this order must not change silently
-    assert [f.name for f in dataclasses.fields(SlotRecord)] == [
-        "slot", "pos", "eve_pos", "speed", "heading", "power", "energy", "accel_violation", "distance_violation",
-        "acting", "scheduled", "scheduled_rate", "jain", "latch", "user_secrecy", "user_factor", "user_rcum",
-        "user_scheduled", "fst", "secrecy_throughput", "reward", "terms", "finished", "arrived"]
 
 
 def test_reset_restores_the_start():

@@ -16,7 +16,7 @@ from uavsec import channel, fairness
 from uavsec.config import load_config
 from uavsec.energy import PropulsionModel, residual_energy, return_energy_threshold
 from uavsec.kinematics import eavesdropper_position, kinematic_step, separation_violations
-from uavsec.rewards import RewardKernel, reward_terms
+from uavsec.rewards import reward_terms
 
 CFG = load_config(None, [])
 S = CFG.scenario
@@ -100,9 +100,6 @@ def test_a2g_link_budget_by_hand(h, d, theta, p_los, fs_d, loss, gain):
     assert channel.los_probability(np.array(h), CH) == pytest.approx(p_los, abs=1e-5)
     assert channel.a2g_path_loss_db(np.array(h), CH) == pytest.approx(loss, abs=2e-3)
     assert channel.a2g_gain(np.array(h), CH) == pytest.approx(gain, rel=1e-3)
-    fused, hh = channel.FusedGains(CH, np.array([False]))(np.array([h]))
-    assert fused[0] == pytest.approx(gain, rel=1e-3)
-    assert hh[0] == pytest.approx(h * h)
 
 
 def test_rate_overhead_noise_limited():
@@ -134,8 +131,7 @@ def test_a2a_gain_and_eavesdropper_rate():
     g_j = channel.a2a_gain(np.array(60.0), CH)
     assert channel.eavesdropper_rates(np.array([1.0, 1.0]), g, 0.3, g_j, CH)[0] == pytest.approx(1.0048, abs=2e-4)
     assert channel.eavesdropper_rates(np.array([1.0, 1.0]), g, 0.0, g_j, CH)[0] == pytest.approx(2.858, abs=2e-3)
-    fused, _ = channel.FusedGains(CH, np.array([True]))(np.array([100.0, 0.25]))
-    np.testing.assert_allclose(fused, [1e-9, 1e-5], rtol=1e-12)
+    np.testing.assert_allclose(channel.a2a_gain(np.array([100.0, 0.25]), CH), [1e-9, 1e-5], rtol=1e-12)  # 1 m guard
 
 
 def test_secrecy_rate_clamped_at_zero():
@@ -277,12 +273,11 @@ def test_reward_terms_by_hand():
     np.testing.assert_allclose(t.accel, [-5.0, 0.0])
     np.testing.assert_allclose(t.distance, [0.0, -10.0])
     np.testing.assert_allclose(t.total(), [-170 + 50 - 5, -126 + 85.454545 + 500 + 2 - 10], atol=1e-5)
-    # not arrived at the last slot: kappa_nar; the kernel's total equals the terms' sum
-    terms, total = RewardKernel(k, 1.0).terms_and_total(
-        np.array([170.0]), np.array([False]), np.array([0.0]), np.array([300.0]), np.array([True]),
-        np.array([False]), 0.0, np.array([False]), np.array([False]))
+    # not arrived at the last slot: kappa_nar
+    terms = reward_terms(k, np.array([170.0]), 1.0, np.array([False]), np.array([0.0]), np.array([300.0]),
+                         np.array([True]), np.array([False]), 0.0, np.array([False]), np.array([False]))
     assert terms.arrival.tolist() == [-500.0]
-    np.testing.assert_allclose(total, terms.total())
+    np.testing.assert_allclose(terms.total(), [-170.0 - 500.0])
     # scalars broadcast like numpy arithmetic
     assert reward_terms(k, 168.49, 1.0, False, 0.0, 0.0, False, False, 1.0, False, False).total()[0] == \
         pytest.approx(-168.49 + 25.0)

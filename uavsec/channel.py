@@ -1,10 +1,8 @@
 """Air-to-ground and air-to-air channels, rates and secrecy rates (eqn:4 - eqn:4.11).
 
 All functions are vectorised over any leading shape. Rates are in Mbit/s.
-
-:func:`a2g_gain` and friends are the readable forms of the equations;
-:class:`FusedGains` is the environment's per-slot form (same numbers, the dB
-constants folded into linear factors once, fewer numpy calls).
+:meth:`uavsec.env.SecureUavEnv.step` composes them, once per slot, over every
+UAV and every user.
 """
 from __future__ import annotations
 
@@ -18,7 +16,6 @@ from .config import ScenarioConfig
 
 C_LIGHT = 3e8
 MIN_DISTANCE_M = 1.0  # numerical guard of model.md sec. 4
-_LN10 = math.log(10.0)
 
 
 @dataclass(frozen=True)
@@ -77,52 +74,6 @@ def a2a_gain(horizontal_m: np.ndarray, p: ChannelParams) -> np.ndarray:
     return p.beta0 / (d * d)
 
 
-class FusedGains:
-    """All gains of A transmitters to T receivers in one pass (eqn:4 - eqn:4.61 and the A2A gains).
-
-    Receivers flagged in ``a2a`` (E) get beta0 / max(d, 1 m)^2 at the same altitude;
-    the others (users) the mean A2G gain of :func:`a2g_gain`, rewritten with the
-    dB constants folded into linear factors (model.md sec. 4):
-    g = 10^(-L/10) = G0 / d^2 * exp(c3 p_LoS), G0 = 10^(-(FSPL const + eta_NLoS)/10),
-    c3 = -ln10 (eta_LoS - eta_NLoS) / 10, and
-    p_LoS = 1 / (1 + eta_a exp(-eta_b (theta_deg - eta_a))) = (1 - tanh(u / 2)) / 2 with
-    u = c1 theta + c2, theta = atan2(H, horizontal) = asin(H / d) in rad,
-    c1 = -eta_b 180 / pi, c2 = eta_b eta_a + ln eta_a. Hence
-    g = G0 e^{c3/2} exp(-(c3/2) tanh(u / 2)) / d^2.
-    An A2A column has H^2 -> 0, c3 -> 0 (so exp(.) = 1 exactly) and G0 -> beta0,
-    so the same ufunc calls give beta0 / d^2 there.
-    """
-
-    def __init__(self, p: ChannelParams, a2a: np.ndarray):
-        a2a = np.asarray(a2a, dtype=bool)
-        c1 = -p.eta_b * 180.0 / math.pi
-        c2 = p.eta_b * p.eta_a + (math.log(p.eta_a) if p.eta_a > 0 else -math.inf)
-        g0 = 10.0 ** (-(p.fspl_const_db + p.eta_nlos_db) / 10.0)
-        c3 = -_LN10 * (p.eta_los_db - p.eta_nlos_db) / 10.0
-        # 0-d and row arrays: numpy is faster with them than with Python floats
-        self._alt = np.array(p.altitude)
-        self._h2 = np.where(a2a, 0.0, p.altitude * p.altitude)
-        self._half_c1, self._half_c2 = np.array(0.5 * c1), np.array(0.5 * c2)
-        self._kappa = np.where(a2a, 0.0, -0.5 * c3)
-        self._g = np.where(a2a, p.beta0, g0 * math.exp(0.5 * c3))
-        self._min_d2 = np.array(MIN_DISTANCE_M * MIN_DISTANCE_M)
-
-    def __call__(self, horizontal_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(gain, horizontal^2), both shaped like ``horizontal_m`` (..., T)."""
-        hh = horizontal_m * horizontal_m
-        d2 = hh + self._h2
-        np.maximum(d2, self._min_d2, out=d2)  # numerical guard of model.md sec. 4
-        x = np.arctan2(self._alt, horizontal_m)
-        x *= self._half_c1
-        x += self._half_c2
-        np.tanh(x, out=x)
-        x *= self._kappa
-        np.exp(x, out=x)
-        x *= self._g
-        x /= d2
-        return x, hh
-
-
 def interference_limited_rate(signal_w: np.ndarray, interference_w: np.ndarray, p: ChannelParams) -> np.ndarray:
     """B log2(1 + S / (N0 B + I)) in Mbit/s, the common form of eqn:4.9 and eqn:4.10.
 
@@ -154,3 +105,8 @@ def eavesdropper_rates(power_d: np.ndarray, gain_de: np.ndarray, power_j: float,
 def secrecy_rates(rate_user: np.ndarray, rate_eve: np.ndarray) -> np.ndarray:
     """[R_{m,u} - R_{m,E}]^+ (eqn:4.11); rate_user (M, K), rate_eve (M,)."""
     return np.maximum(rate_user - np.asarray(rate_eve)[:, None], 0.0)
+
+
+def serving_secrecy_rates(secrecy: np.ndarray, cluster_of: np.ndarray) -> np.ndarray:
+    """R^sec_{c(k),u_k}: each user's secrecy rate from its own cluster's D (K,), from the (M, K) table."""
+    return secrecy[cluster_of, np.arange(cluster_of.shape[0])]

@@ -27,39 +27,18 @@ class PropulsionModel:
     def from_config(cls, s: ScenarioConfig) -> "PropulsionModel":
         return cls(s.p_blade, s.p_induced, s.u_tip, s.v0_hover, s.d0_drag, s.rho_air, s.solidity, s.rotor_area)
 
-    @cached_property
-    def _coeffs(self) -> tuple[np.ndarray, ...]:
-        """0-d arrays (P_B, P_I, 3 P_B / U_tip^2, 1 / (2 v_0^2), d_0 rho s A / 2, 1): eqn:4.14 as a polynomial."""
-        c = (self.p_blade, self.p_induced, 3.0 * self.p_blade / self.u_tip**2, 1.0 / (2.0 * self.v0**2),
-             0.5 * self.d0 * self.rho * self.solidity * self.area, 1.0)
-        return tuple(np.array(x) for x in c)  # numpy is faster with 0-d arrays than with Python floats
-
     def power(self, v: np.ndarray | float) -> np.ndarray:
-        """Propulsion power P(v) in W: blade profile + induced + parasite (eqn:4.14)."""
-        v = np.asarray(v, dtype=float)
-        if v.ndim == 0:  # scalars: the in-place steps of power_of need an array
-            return self.power_of(v.reshape(1))[0]
-        return self.power_of(v)
+        """Propulsion power P(v) in W: blade profile + induced + parasite (eqn:4.14).
 
-    def power_of(self, v: np.ndarray) -> np.ndarray:
-        """P(v) (eqn:4.14) of a float array ``v`` with ndim >= 1, the environment's hot path.
-
-        Evaluated as P_B + v^2 (3 P_B / U^2 + d_0 rho s A v / 2) + P_I / sqrt(sqrt(1 + x^2) + x)
-        with x = v^2 / (2 v_0^2): the induced term uses sqrt(1 + x^2) - x = 1 / (sqrt(1 + x^2) + x),
-        which is the same number without the cancellation at high speed.
+        The induced term P_I sqrt(sqrt(1 + x^2) - x), x = v^2 / (2 v_0^2), is evaluated as
+        P_I / sqrt(sqrt(1 + x^2) + x): the same number without the cancellation at high speed.
         """
-        pb, pi, kb, kx, kp, one = self._coeffs
-        v2 = v * v
-        x = v2 * kx
-        induced = np.hypot(one, x)
-        induced += x
-        np.sqrt(induced, out=induced)
-        out = v * kp
-        out += kb
-        out *= v2
-        out += pb
-        out += pi / induced
-        return out
+        v = np.asarray(v, dtype=float)
+        x = v * v / (2.0 * self.v0 * self.v0)
+        blade = self.p_blade * (1.0 + 3.0 * v * v / (self.u_tip * self.u_tip))
+        induced = self.p_induced / np.sqrt(np.sqrt(1.0 + x * x) + x)
+        parasite = 0.5 * self.d0 * self.rho * self.solidity * self.area * v * v * v
+        return blade + induced + parasite
 
     @cached_property
     def v_min_power(self) -> float:
@@ -79,6 +58,11 @@ class PropulsionModel:
         return float(self.power(self.v_mr))
 
 
+def energy_after_slot(energy_j: np.ndarray, power_w: np.ndarray, slot_s: float) -> np.ndarray:
+    """E_i[n] = E_i[n-1] - P(v_i[n]) delta_t, one slot of eqn:4.15."""
+    return energy_j - power_w * slot_s
+
+
 def residual_energy(model: PropulsionModel, e_max: float, speeds: np.ndarray, slot_s: float) -> np.ndarray:
     """E_i[n] = E_max - sum_{j<=n} P(v_i[j]) delta_t, cumulated along axis 0 (eqn:4.15)."""
     return e_max - np.cumsum(model.power(speeds) * slot_s, axis=0)
@@ -86,4 +70,4 @@ def residual_energy(model: PropulsionModel, e_max: float, speeds: np.ndarray, sl
 
 def return_energy_threshold(model: PropulsionModel, dist_to_end: np.ndarray, e_0: float) -> np.ndarray:
     """Adaptive threshold E_min = P(v_mr) ||Q - q^F|| / v_mr + E_0 (eqn:4.29)."""
-    return model.p_mr * np.asarray(dist_to_end) / model.v_mr + e_0
+    return model.p_mr / model.v_mr * np.asarray(dist_to_end) + e_0

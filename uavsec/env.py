@@ -8,15 +8,13 @@ finished: it stays where it is, transmits nothing and earns no more reward.
 :class:`SecureUavEnv` is the array-level core used by the learner and the
 evaluators; :mod:`uavsec.pz_env` wraps it in PettingZoo's ``ParallelEnv`` API.
 
-Speed: a slot of the default scenario is ~120 numpy calls on arrays of 3-40
-numbers, so the per-call overhead is the cost, not the arithmetic. ``step``
-therefore fuses what it can (one distance table for A2G, A2A and separation;
-dB constants folded into linear factors, :class:`uavsec.channel.FusedGains`),
-uses 0-d / row arrays instead of Python floats, writes the new state into one
-fresh vector that the observation is gathered from, and skips masks while
-every UAV flies. The readable per-equation functions (``channel.user_rates``,
-``fairness.schedule``, ...) stay the reference; ``tests/test_env.py`` checks
-whole episodes against an independent scalar re-implementation.
+``step`` is the paper's slot, written as calls of the per-equation functions of
+:mod:`uavsec.kinematics` (eqn:1 - eqn:3), :mod:`uavsec.energy` (eqn:4.14 - eqn:4.15,
+eqn:4.29), :mod:`uavsec.channel` (eqn:4 - eqn:4.11), :mod:`uavsec.fairness`
+(eqn:4.17 - eqn:4.21) and :mod:`uavsec.rewards` (eqn:4.27 - eqn:4.35), each over
+all UAVs and users at once. ``tests/test_env.py`` checks whole episodes against
+an independent scalar re-implementation (``reference_episode``) and against
+golden episodes stored in ``tests/data/``.
 """
 from __future__ import annotations
 
@@ -24,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import channel
+from . import channel, fairness, kinematics
 from .config import Config
-from .energy import PropulsionModel
-from .rewards import RewardKernel, RewardTerms
+from .energy import PropulsionModel, energy_after_slot, return_energy_threshold
+from .rewards import RewardTerms, reward_terms
 from .scenario import Scenario
 
 NUM_SCALARS = 3  # distance to end, speed, energy: the dimension-expanded inputs (model.md sec. 8)
@@ -63,6 +61,35 @@ class SlotRecord:
     arrived: np.ndarray        # (A,) bool: within arrival_radius of its end point now
 
 
+@dataclass
+class _Motion:
+    """Kinematics and energy of one slot (eqn:1, eqn:2, eqn:4.14, eqn:4.15), every UAV."""
+
+    pos: np.ndarray
+    speed: np.ndarray
+    heading: np.ndarray
+    power: np.ndarray
+    energy: np.ndarray
+    prop_power: np.ndarray
+    accel_violation: np.ndarray
+
+
+@dataclass
+class _Service:
+    """Rates, fairness bookkeeping and schedule of one slot (eqn:4.9 - eqn:4.21)."""
+
+    user_secrecy: np.ndarray
+    user_factor: np.ndarray
+    latch: np.ndarray
+    scheduled: np.ndarray
+    scheduled_rate: np.ndarray
+    user_scheduled: np.ndarray
+    rcum: np.ndarray
+    jain: np.ndarray
+    fst: float
+    secrecy_throughput: float
+
+
 class SecureUavEnv:
     """Array-level environment. Agents are D1..DM, then J (absent in Ben2).
 
@@ -94,95 +121,14 @@ class SecureUavEnv:
         self.num_users = self.users.shape[0]
         sizes = np.bincount(self.cluster_of, minlength=self.num_d)
         self.max_cluster = int(sizes.max())
-        # (M, C_max) user index of each cluster slot, padded with K (a zero column)
-        self.members = np.full((self.num_d, self.max_cluster), self.num_users)
+        # (A, C_max) user index of each agent's Rcum inputs, padded with K (a zero); J has none
+        self.members = np.full((self.num_agents, self.max_cluster), self.num_users)
         for m in range(self.num_d):
             idx = np.flatnonzero(self.cluster_of == m)
             self.members[m, : idx.size] = idx
         self.pos_dim = 2 * self.num_agents + 2
         self.obs_dim = self.pos_dim + self.max_cluster + NUM_SCALARS
-        self._precompute(sizes)
         self.reset()
-
-    # ------------------------------------------------------------ set-up
-    def _precompute(self, sizes: np.ndarray) -> None:
-        """Index tables and constants of the fused per-slot computation, built once.
-
-        Constants are 0-d or (A,) arrays: numpy is faster with them than with Python floats.
-        """
-        a, m, k, s = self.num_agents, self.num_d, self.num_users, self.s
-        c = self._c = _Constants()
-        c.dt = s.slot_s
-        c.dt_is_one = s.slot_s == 1.0
-        c.max_slots = s.max_slots
-        c.dt0, c.half_dt2 = np.array(s.slot_s), np.array(0.5 * s.slot_s * s.slot_s)
-        c.zero, c.j = np.array(0.0), np.array(1j)
-        c.zero_a, c.v_max = np.zeros(a), np.full(a, s.v_max)
-        c.a_min, c.a_max = np.full(a, s.a_min), np.full(a, s.a_max)
-        c.noise, c.rate_scale = np.array(self.chan.noise_w), np.array(self.chan.rate_scale)
-        c.k_f, c.r_max, c.half_kgp = np.array(s.k_f), np.array(s.r_max), np.array(0.5 * s.k_gp)
-        c.e_0, c.p_per_v = np.array(s.e_0), np.array(self.prop.p_mr / self.prop.v_mr)  # eqn:4.29
-        c.radius, c.tiny = np.array(s.arrival_radius), np.array(5e-324)  # tiny: the smallest double > 0
-        c.ones_a, c.ones_m = np.ones(a), np.ones(m)
-        c.lam_lo, c.lam_hi = np.full((a, 3), -1.0), np.full((a, 3), 1.0)
-        c.lam_shift, c.lam_div = np.tile([1.0, 0.0, 1.0], (a, 1)), np.tile([2.0, 1.0, 2.0], (a, 1))
-        c.lam_scale = np.stack([np.full(a, s.v_max), np.full(a, np.pi), self.p_max], axis=1)
-        c.all_true, c.no_latch = np.ones(a, bool).tobytes(), np.zeros(m, bool).tobytes()
-        self._sizes = sizes.astype(float)
-        self._clusters_full = bool((sizes > 0).all())
-        self._rewards = RewardKernel(self.k, s.slot_s)
-        # receivers of the fused distance table (A, T), positions as complex x + iy:
-        # users 0..K-1, E at K, the UAVs themselves at K+1..K+A (for the separation check)
-        t = k + 1 + a
-        self._tz = np.zeros(t, dtype=complex)
-        self._tz[:k] = self.users[:, 0] + 1j * self.users[:, 1]
-        self._gains = channel.FusedGains(self.chan, np.arange(t) == k)
-        self._end_z = self.end[:, 0] + 1j * self.end[:, 1]
-        # flat indices into the received-power table: D_{c(k)} at U_k, then D_m at E ...
-        self._sig_idx = np.concatenate((self.cluster_of * t + np.arange(k), np.arange(m) * t + k))
-        # ... the total received power at the same receiver, and R_{c(k),E} in the rate vector
-        self._tot_idx = np.concatenate((np.arange(k), np.full(m, k)))
-        self._eve_rate_of_user = k + self.cluster_of
-        # separation check on columns K.. of the distance table: d^2 < D^2, and limit 0 for a UAV's own column
-        self._sep_limit = np.full((a, 1 + a), s.min_distance * s.min_distance)
-        self._sep_limit[np.arange(a), 1 + np.arange(a)] = 0.0
-        self._members_flat = self.members.ravel()
-        self._row_off = np.arange(m) * self.max_cluster
-        # (K + 1, M) membership matrix: per-cluster sums of Rcum and Rcum^2 in one matmul (eqn:4.17)
-        self._member_mat = np.zeros((k + 1, m))
-        self._member_mat[np.arange(k), self.cluster_of] = 1.0
-        start, end = np.asarray(self.scenario.eve_start, float), np.asarray(self.scenario.eve_end, float)
-        delta = end - start
-        self._eve_line = (float(start[0]), float(start[1]), float(delta[0]), float(delta[1]),
-                          float(np.hypot(*delta)), float(s.eve_speed), float(s.slot_s))
-        self._eve_table = [self._eve_at(n) for n in range(s.max_slots + 1)]  # E's path is fixed: look it up
-        self._build_layout()
-
-    def _build_layout(self) -> None:
-        """Layout of the per-slot state vector and the gather that turns it into o[n].
-
-        State vector: [Q of D1..DM, J as x0 y0 x1 y1 ... | E x y | Rcum (K) 0 | Rcum^2 (K) 0 |
-        distance to end (A) | speed (A) | energy (A)]. Each slot writes a fresh one;
-        pos, rcum, speed, ... are views into it.
-        """
-        a, m, k, s = self.num_agents, self.num_d, self.num_users, self.s
-        self._o_r = 2 * a + 2
-        self._o_q = self._o_r + k + 1
-        self._o_d = self._o_q + k + 1
-        self._o_s = self._o_d + a
-        self._o_e = self._o_s + a
-        self._state_len = self._o_e + a
-        idx = np.empty((a, self.obs_dim), dtype=np.intp)
-        scale = np.empty((a, self.obs_dim))
-        p = self.pos_dim
-        idx[:, :p] = np.arange(p)
-        scale[:, :p] = s.area_size
-        idx[:, p: p + self.max_cluster] = self._o_r + k  # the trailing 0 of the Rcum block: J, padding
-        idx[:m, p: p + self.max_cluster] = self._o_r + self.members
-        scale[:, p: p + self.max_cluster] = s.r_max
-        idx[:, -3], idx[:, -2], idx[:, -1] = self._o_d + np.arange(a), self._o_s + np.arange(a), self._o_e + np.arange(a)
-        scale[:, -3], scale[:, -2], scale[:, -1] = s.area_size, s.v_max, s.e_max
-        self._obs_idx, self._obs_scale = idx, scale
 
     # ------------------------------------------------------------ API
     def reset(self) -> np.ndarray:
@@ -198,7 +144,6 @@ class SecureUavEnv:
         self.jain = np.zeros(self.num_d)
         self.dist_end = np.linalg.norm(self.pos - self.end, axis=1)
         self.eve_pos = self.scenario.eve_start.astype(float).copy()
-        self._pos_ref, self._z = self.pos, self.pos.reshape(-1).view(complex)
         return self.observe()
 
     @property
@@ -206,13 +151,12 @@ class SecureUavEnv:
         return not self.active.any()
 
     def commands_from_actions(self, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """tanh outputs lambda in [-1, 1]^3 -> (speed, heading, power) (model.md sec. 8)."""
-        c = self._c
-        cmd = np.minimum(np.maximum(lam, c.lam_lo), c.lam_hi)
-        cmd += c.lam_shift   # all three columns in one go: (lambda + shift) * scale / div, the order of
-        cmd *= c.lam_scale   # (lambda_v + 1) v_max / 2, lambda_phi pi (shift 0, div 1), (lambda_p + 1) P_max / 2
-        cmd /= c.lam_div
-        return cmd[:, 0], cmd[:, 1], cmd[:, 2]
+        """tanh outputs lambda in [-1, 1]^3 -> (speed, heading, power) (eqn:4.26, model.md sec. 8)."""
+        lam = np.clip(lam, -1.0, 1.0)
+        speed = (lam[:, 0] + 1.0) * self.s.v_max / 2.0
+        heading = lam[:, 1] * np.pi
+        power = (lam[:, 2] + 1.0) * self.p_max / 2.0
+        return speed, heading, power
 
     def observe(self) -> np.ndarray:
         """o_m (eqn:4.24) and o_J (eqn:4.25), normalised and padded to one width (A, obs_dim).
@@ -221,167 +165,82 @@ class SecureUavEnv:
         (zero-padded to the largest cluster, zeros for J); distance to end / area;
         speed / v_max; energy / E_max.
         """
-        state = np.concatenate((np.ravel(self.pos), self.eve_pos, self.rcum, (0.0,), self.rcum * self.rcum, (0.0,),
-                                self.dist_end, self.speed, self.energy)).astype(float)
-        obs = state.take(self._obs_idx)
-        obs /= self._obs_scale
-        return obs
-
-    def _eve_at(self, slot: int) -> tuple[float, float, complex]:
-        """Q_E[n] (model.md sec. 2) as (x, y, x + iy), scalar arithmetic in the order of
-        kinematics.eavesdropper_position."""
-        sx, sy, dx, dy, length, v_e, dt = self._eve_line
-        if length == 0.0:
-            return sx, sy, complex(sx, sy)
-        travelled = min(v_e * (slot * dt), length)
-        x, y = sx + travelled * dx / length, sy + travelled * dy / length
-        return x, y, complex(x, y)
+        s = self.s
+        shared = np.concatenate((np.ravel(self.pos), self.eve_pos)) / s.area_size
+        rcum = np.append(self.rcum, 0.0).take(self.members) / s.r_max
+        own = np.stack((self.dist_end / s.area_size, self.speed / s.v_max, self.energy / s.e_max), axis=1)
+        return np.concatenate((np.broadcast_to(shared, (self.num_agents, shared.size)), rcum, own), axis=1)
 
     def step(self, speed_cmd: np.ndarray, heading: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, SlotRecord]:
-        """Advance one slot with physical commands (A,) each; returns (o[n], record).
-
-        One fused pass: the horizontal distances of every UAV to every user, to
-        E and to every UAV form one (A, K + 1 + A) table, from which the A2G gains
-        (eqn:4 - eqn:4.61), the A2A gains, the user and E rates (eqn:4.9,
-        eqn:4.10) and the separation check (eqn:3) all come.
-        """
-        c, m, k, a = self._c, self.num_d, self.num_users, self.num_agents
-        n = self.slot + 1
-        self.slot = n
+        """Advance one slot with physical commands (A,) each; returns (o[n], record)."""
+        s = self.s
+        n = self.slot = self.slot + 1
         acting = self.active
-        full = acting.tobytes() == c.all_true  # every UAV flying: no masks needed
-        state = np.zeros(self._state_len)
-        # --- kinematics (eqn:1, eqn:2, C5-C7; model.md sec. 3), positions as x + iy
-        speed0 = self.speed
-        v_cmd = np.minimum(np.maximum(speed_cmd, c.zero_a), c.v_max)
-        wanted = v_cmd - speed0
-        if not c.dt_is_one:
-            wanted /= c.dt0
-        accel = np.minimum(np.maximum(wanted, c.a_min), c.a_max)
-        accel_v = accel != wanted  # clipped <=> outside [a_min, a_max]
-        travel = accel * c.half_dt2
-        travel += speed0 if c.dt_is_one else speed0 * c.dt0
-        z_old = self._z if self.pos is self._pos_ref else np.ascontiguousarray(self.pos, float).reshape(-1).view(complex)
-        z = state[: 2 * a].view(complex)
-        step_z = np.exp(np.multiply(heading, c.j))  # (cos phi, sin phi)
-        step_z *= travel
-        np.add(z_old, step_z, out=z)
-        speed = state[self._o_s: self._o_e]
-        if c.dt_is_one:  # v + a >= 0 exactly here (a >= v_cmd - v >= -v), so only the v_max clip is needed
-            np.add(accel, speed0, out=speed)
-        else:
-            np.multiply(accel, c.dt0, out=speed)
-            speed += speed0
-            np.maximum(speed, c.zero_a, out=speed)
-        np.minimum(speed, c.v_max, out=speed)
-        power = np.minimum(np.maximum(power, c.zero_a), self.p_max)
-        if full:
-            heading = np.array(heading, dtype=float)  # own copy for the record
-        else:
-            inactive = ~acting
-            np.copyto(z, z_old, where=inactive)
-            np.copyto(speed, c.zero, where=inactive)
-            accel_v &= acting
-            np.copyto(power, c.zero, where=inactive)
-            heading = np.where(acting, heading, 0.0)
-        # --- energy (eqn:4.14, eqn:4.15)
-        prop_power = self.prop.power_of(speed)
-        energy = state[self._o_e:]
-        np.subtract(self.energy, prop_power if c.dt_is_one else prop_power * c.dt0, out=energy)
-        if not full:
-            np.copyto(energy, self.energy, where=inactive)
-        ex, ey, ez = self._eve_table[n] if n < len(self._eve_table) else self._eve_at(n)
-        state[2 * a], state[2 * a + 1] = ex, ey
-        # --- channel (eqn:4 - eqn:4.11) on the fused distance table
-        tz = self._tz
-        tz[k] = ez
-        tz[k + 1:] = z
-        received, hh = self._gains(np.abs(np.subtract.outer(z, tz)))  # gains, horizontal^2 (A, T)
-        received *= power[:, None]                                     # received power, W
-        total = np.dot(c.ones_a, received)
-        sig = received.take(self._sig_idx)                             # D_{c(k)} at U_k, then D_m at E
-        interference = total.take(self._tot_idx)
-        interference -= sig
-        interference += c.noise
-        np.divide(sig, interference, out=sig)
-        np.log1p(sig, out=sig)                                         # rates / (B / ln 2)
-        sec_pad = np.empty(k + 1)
-        sec_pad[k] = 0.0
-        sec = sec_pad[:k]
-        np.subtract(sig[:k], sig.take(self._eve_rate_of_user), out=sec)
-        np.maximum(sec, c.zero, out=sec)                               # eqn:4.11, from the cluster's UAV
-        sec *= c.rate_scale
-        # --- fairness and scheduling (eqn:4.17 - eqn:4.21)
-        latch = self.latch | (self.jain >= c.k_f)
-        f_pad = np.empty(k + 1)
-        f_pad[k] = 0.0
-        factor = f_pad[:k]
-        np.subtract(c.r_max, self.rcum, out=factor)  # eqn:4.18 as tanh((R_max - Rcum) k_gp / 2)
-        factor *= c.half_kgp
-        np.tanh(factor, out=factor)
-        if latch.tobytes() != c.no_latch:
-            np.copyto(factor, 1.0, where=latch.take(self.cluster_of))
-        score = f_pad * sec_pad if self.fair else sec_pad.copy()       # Ben1: max secrecy rate
-        score[k] = -np.inf                                             # the padding of `members` never wins
-        chosen = self._members_flat.take(score.take(self.members).argmax(axis=1) + self._row_off)
-        if full and self._clusters_full:
-            sched = chosen
-        else:  # finished UAVs (and empty clusters) schedule nobody: index K is the zero padding
-            chosen = np.where(acting[:m] & (chosen < k), chosen, k)
-            sched = np.where(chosen < k, chosen, -1)
-        sched_rate = sec_pad.take(chosen)
-        fst = float(np.dot(f_pad.take(chosen), sched_rate)) * c.dt
-        st = float(np.dot(c.ones_m, sched_rate)) * c.dt
-        user_sched = np.zeros(k + 1, dtype=bool)
-        user_sched[chosen] = True
-        rcum_pad = state[self._o_r: self._o_q]
-        rcum_pad[chosen] = sched_rate if c.dt_is_one else sched_rate * c.dt0
-        rcum = rcum_pad[:k]
-        rcum += self.rcum
-        np.multiply(rcum_pad, rcum_pad, out=state[self._o_q: self._o_d])
-        sums = np.dot(state[self._o_r: self._o_d].reshape(2, k + 1), self._member_mat)  # per cluster: x, x^2
-        jain = sums[0]
-        jain *= jain
-        denom = sums[1] * self._sizes
-        np.maximum(denom, c.tiny, out=denom)                           # 0 / 5e-324 = 0: f_m = 0 while all x = 0
-        jain /= denom                                                  # f_m[n] (eqn:4.17's f^)
-        # --- rewards (eqn:4.27 - eqn:4.35)
-        dist = state[self._o_d: self._o_s]
-        np.abs(np.subtract(z, self._end_z), out=dist)
-        threshold = dist * c.p_per_v                                   # E_min (eqn:4.29)
-        threshold += c.e_0
-        returning = energy <= threshold
-        if n >= c.max_slots:
-            finished = acting.copy()
-        else:
-            finished = energy <= c.zero
-            if not full:
-                finished &= acting
-        arrived = dist <= c.radius
-        close = np.less(hh[:, k:], self._sep_limit)                    # to E and to the other UAVs (eqn:3)
-        if not full:
-            close &= acting[:, None]
-            close[:, 1:] &= acting
-        dist_v = np.logical_or.reduce(close, axis=1)
-        terms, reward = self._rewards.terms_and_total(prop_power, returning, self.dist_end - dist, dist, finished,
-                                                      arrived, fst if self.fair else st, accel_v, dist_v)
-        if full:
-            self.active = ~finished
-        else:
-            reward = np.where(acting, reward, 0.0)
-            self.active = acting & ~finished
-        pos = state[: 2 * a].reshape(a, 2)
-        eve_pos = state[2 * a: 2 * a + 2]
-        self.pos, self.speed, self.energy, self.eve_pos = pos, speed, energy, eve_pos
-        self.rcum, self.latch, self.jain, self.dist_end = rcum, latch, jain, dist
-        self._pos_ref, self._z = pos, z
-        obs = state.take(self._obs_idx)
-        obs /= self._obs_scale
-        # positional in field order (faster than keywords; tests/test_env.py checks the order)
-        rec = SlotRecord(n, pos, eve_pos, speed, heading, power, energy, accel_v, dist_v, acting, sched, sched_rate,
-                         jain, latch, sec, factor, rcum, user_sched[:k], fst, st, reward, terms, finished, arrived)
-        return obs, rec
+        motion = self._move(acting, speed_cmd, heading, power)
+        eve = kinematics.eavesdropper_position(self.scenario.eve_start, self.scenario.eve_end, s.eve_speed,
+                                               n * s.slot_s)
+        service = self._serve(acting, motion.pos, motion.power, eve)
+        dist = np.linalg.norm(motion.pos - self.end, axis=1)
+        returning = motion.energy <= return_energy_threshold(self.prop, dist, s.e_0)      # xi_rd (eqn:4.28, eqn:4.29)
+        finished = acting.copy() if n >= s.max_slots else acting & (motion.energy <= 0.0)  # Algorithm 1
+        arrived = dist <= s.arrival_radius                                                 # xi_ar (eqn:4.31)
+        nodes = np.vstack((motion.pos, eve))
+        close = kinematics.separation_violations(nodes, np.append(acting, True), s.min_distance)[:-1]  # eqn:3
+        throughput = service.fst if self.fair else service.secrecy_throughput
+        terms = reward_terms(self.k, motion.prop_power, s.slot_s, returning, self.dist_end - dist, dist, finished,
+                             arrived, throughput, motion.accel_violation, close)
+        reward = np.where(acting, terms.total(), 0.0)                                      # eqn:4.35
+        self.pos, self.speed, self.energy, self.eve_pos = motion.pos, motion.speed, motion.energy, eve
+        self.rcum, self.latch, self.jain, self.dist_end = service.rcum, service.latch, service.jain, dist
+        self.active = acting & ~finished
+        rec = SlotRecord(
+            slot=n, pos=motion.pos, eve_pos=eve, speed=motion.speed, heading=motion.heading, power=motion.power,
+            energy=motion.energy, accel_violation=motion.accel_violation, distance_violation=close, acting=acting,
+            scheduled=service.scheduled, scheduled_rate=service.scheduled_rate, jain=service.jain,
+            latch=service.latch, user_secrecy=service.user_secrecy, user_factor=service.user_factor,
+            user_rcum=service.rcum, user_scheduled=service.user_scheduled, fst=service.fst,
+            secrecy_throughput=service.secrecy_throughput, reward=reward, terms=terms, finished=finished,
+            arrived=arrived)
+        return self.observe(), rec
 
+    # ------------------------------------------------------------ the parts of a slot
+    def _move(self, acting: np.ndarray, speed_cmd: np.ndarray, heading: np.ndarray, power: np.ndarray) -> _Motion:
+        """Kinematics (eqn:1, eqn:2, C5-C7) and energy (eqn:4.14, eqn:4.15); finished UAVs stay and hold."""
+        s = self.s
+        pos, speed, accel_v = kinematics.kinematic_step(self.pos, self.speed, np.asarray(speed_cmd, float),
+                                                        np.asarray(heading, float), s.slot_s, s.a_min, s.a_max,
+                                                        s.v_max)
+        pos = np.where(acting[:, None], pos, self.pos)
+        speed = np.where(acting, speed, 0.0)
+        prop_power = self.prop.power(speed)
+        energy = np.where(acting, energy_after_slot(self.energy, prop_power, s.slot_s), self.energy)
+        return _Motion(pos=pos, speed=speed, heading=np.where(acting, heading, 0.0),
+                       power=np.where(acting, np.clip(power, 0.0, self.p_max), 0.0), energy=energy,
+                       prop_power=prop_power, accel_violation=accel_v & acting)
 
-class _Constants:
-    """Per-environment constants of the hot path (plain attributes)."""
+    def _secrecy(self, pos: np.ndarray, power: np.ndarray, eve: np.ndarray) -> np.ndarray:
+        """R^sec of every user from its cluster's D (eqn:4 - eqn:4.11); J's power only interferes."""
+        m, p = self.num_d, self.chan
+        gain_u = channel.a2g_gain(kinematics.horizontal_distances(pos, self.users), p)     # (A, K) eqn:4.6, eqn:4.61
+        gain_e = channel.a2a_gain(kinematics.horizontal_distances(pos, eve[None])[:, 0], p)  # (A,)
+        p_j, g_ju, g_je = (power[m], gain_u[m], gain_e[m]) if self.has_jammer else (0.0, np.zeros(self.num_users), 0.0)
+        rate_u = channel.user_rates(power[:m], gain_u[:m], p_j, g_ju, p)                    # eqn:4.9
+        rate_e = channel.eavesdropper_rates(power[:m], gain_e[:m], p_j, g_je, p)            # eqn:4.10
+        return channel.serving_secrecy_rates(channel.secrecy_rates(rate_u, rate_e), self.cluster_of)  # eqn:4.11
+
+    def _serve(self, acting: np.ndarray, pos: np.ndarray, power: np.ndarray, eve: np.ndarray) -> _Service:
+        """Fairness and scheduling of the slot (eqn:4.17 - eqn:4.21) on the rates of eqn:4.11."""
+        m, s, dt = self.num_d, self.s, self.s.slot_s
+        sec = self._secrecy(pos, power, eve)
+        latch = fairness.update_latch(self.latch, self.jain, s.k_f)                         # eqn:4.17
+        factor = fairness.fairness_factor(self.rcum, latch[self.cluster_of], s.r_max, s.k_gp)  # eqn:4.18
+        score = factor * sec if self.fair else sec                                          # Ben1: max rate
+        scheduled = fairness.schedule(score, self.cluster_of, m, acting[:m])                # eqn:4.19
+        rcum = fairness.accumulate_throughput(self.rcum, scheduled, sec, dt)
+        return _Service(
+            user_secrecy=sec, user_factor=factor, latch=latch, scheduled=scheduled,
+            scheduled_rate=np.where(scheduled >= 0, sec[np.maximum(scheduled, 0)], 0.0),
+            user_scheduled=fairness.scheduled_mask(scheduled, self.num_users), rcum=rcum,
+            jain=fairness.jain_index(rcum, self.cluster_of, m),                            # f_m[n], after slot n
+            fst=fairness.fair_secrecy_throughput(factor, sec, scheduled, dt),                # eqn:4.20
+            secrecy_throughput=fairness.total_secrecy_throughput(sec, scheduled, dt))       # totalsecthroughput

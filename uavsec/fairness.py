@@ -50,6 +50,22 @@ def schedule(score: np.ndarray, cluster_of: np.ndarray, num_clusters: int, activ
     return np.where(active & (np.isfinite(table[np.arange(num_clusters), chosen])) & (k > 0), chosen, -1)
 
 
+def accumulate_throughput(rcum_prev: np.ndarray, scheduled: np.ndarray, secrecy: np.ndarray,
+                          slot_s: float) -> np.ndarray:
+    """R^cum_u[n] = R^cum_u[n-1] + b_{m,u} R^sec_{m,u} delta_t: only the scheduled users gain (eqn:4.21's sum)."""
+    sel = scheduled[scheduled >= 0]
+    rcum = np.array(rcum_prev, dtype=float)
+    rcum[sel] += secrecy[sel] * slot_s
+    return rcum
+
+
+def scheduled_mask(scheduled: np.ndarray, num_users: int) -> np.ndarray:
+    """b_{m,u} per user (K,) bool: whether the user was scheduled by its cluster's D (eqn:4.19)."""
+    mask = np.zeros(num_users, dtype=bool)
+    mask[scheduled[scheduled >= 0]] = True
+    return mask
+
+
 def fair_secrecy_throughput(factor: np.ndarray, secrecy: np.ndarray, scheduled: np.ndarray, slot_s: float) -> float:
     """R^ins[n] = sum_m I_{m,u} b_{m,u} R^sec_{m,u} delta_t over the scheduled users (eqn:4.20)."""
     sel = scheduled[scheduled >= 0]

@@ -1,4 +1,4 @@
-"""UAV kinematics (eqn:1, eqn:2 with C5-C7, model.md sec. 3) and E's straight line."""
+"""UAV kinematics (eqn:1, eqn:2 with C5-C7, model.md sec. 3), E's straight line and the distances of C3."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,10 +9,12 @@ def kinematic_step(pos: np.ndarray, speed: np.ndarray, v_cmd: np.ndarray, headin
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One slot of eqn:1 / eqn:2 for every UAV.
 
-    The wanted acceleration (v_cmd - v) / delta_t is clipped to [a_min, a_max]
-    (C7); the attempt is flagged as a violation. Returns (new_pos (A, 2),
-    new_speed (A,), accel_violation (A,) bool).
+    The commanded speed is first limited to [0, v_max] (C5). The wanted
+    acceleration (v_cmd - v) / delta_t is clipped to [a_min, a_max] (C7); the
+    attempt is flagged as a violation. Returns (new_pos (A, 2), new_speed (A,),
+    accel_violation (A,) bool).
     """
+    v_cmd = np.clip(v_cmd, 0.0, v_max)
     wanted = (v_cmd - speed) / slot_s
     violation = (wanted < a_min) | (wanted > a_max)
     accel = np.clip(wanted, a_min, a_max)
@@ -27,9 +29,15 @@ def eavesdropper_position(start: np.ndarray, end: np.ndarray, speed: float, t_s:
     delta = end - start
     length = float(np.hypot(*delta))
     if length == 0.0:
-        return np.broadcast_to(start, np.shape(t_s) + (2,)).copy()
+        return np.broadcast_to(start, np.shape(t_s) + (2,)).astype(float)
     travelled = np.minimum(speed * np.asarray(t_s, dtype=float), length)
     return start + travelled[..., None] * (delta / length) if np.ndim(t_s) else start + travelled * delta / length
+
+
+def horizontal_distances(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Horizontal distance of every point (A, 2) to every target (T, 2), shape (A, T) (model.md sec. 2)."""
+    diff = points[:, None, :] - targets[None, :, :]
+    return np.hypot(diff[..., 0], diff[..., 1])
 
 
 def separation_violations(points: np.ndarray, active: np.ndarray, min_distance: float) -> np.ndarray:
