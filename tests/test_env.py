@@ -493,9 +493,9 @@ def test_wrapper_episode_terminations_infos_and_rewards():
                 assert rew[a] == pytest.approx(rec.reward[i] * cfg.rewards.reward_scale)
                 assert info[a]["reward_unscaled"] == pytest.approx(rec.reward[i])
                 assert info[a]["energy"] == pytest.approx(rec.energy[i])
-                assert info[a]["slot"] == n and info[a]["record"] is pz.last_record
+                assert info[a]["slot"] == n and pz.last_record.slot == n
         if "D1" in live:
-            assert info["D1"]["scheduled_user"] == (f"U{rec.scheduled[0] + 1}" if rec.scheduled[0] >= 0 else "")
+            assert info["D1"]["scheduled_index"] == rec.scheduled[0]
             assert info["D1"]["fst"] == pytest.approx(rec.fst)
         if n == 78:
             assert term == {"D1": False, "D2": True, "J": True} and pz.agents == ["D1"]

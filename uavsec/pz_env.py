@@ -39,10 +39,41 @@ class UavSecParallelEnv(ParallelEnv):
     """``UavSecParallelEnv(cfg, scenario=None)``: the secure multi-UAV system as a PettingZoo ParallelEnv.
 
     Rewards are the core's r_i[n] (eqn:4.35) times ``cfg.rewards.reward_scale``
-    (``scale_rewards=False`` gives them unscaled); ``infos[agent]`` carries the
-    unscaled reward, its six terms and the agent's slice of the
-    :class:`SlotRecord` (``infos[agent]["record"]`` is the whole record, shared
-    by all agents of the slot).
+    (``scale_rewards=False`` gives them unscaled).
+
+    ``infos[agent]`` is a flat dict of plain Python numbers (int, float, bool)
+    with the same keys (:attr:`INFO_KEYS`, in this order) for every agent, at
+    ``reset`` and at every ``step``, so outside code (PettingZoo's seed test,
+    TorchRL's ``PettingZooWrapper``, BenchMARL) can turn it into fixed-shape
+    tensors. After slot n (at reset: the start state, slot 0):
+
+    ======================  ===========================================================
+    ``slot``                n (0 at reset)
+    ``x``, ``y``            the agent's position Q[n], m
+    ``speed``               v[n], m/s (0 at reset)
+    ``heading``             commanded heading of slot n, rad (0 at reset)
+    ``power``               transmitted power of slot n, W (0 at reset and once finished)
+    ``energy``              residual energy E[n], J (E_max at reset)
+    ``accel_violation``     bool: the speed command exceeded a_max in slot n
+    ``distance_violation``  bool: closer than d_min to another UAV or E in slot n
+    ``finished``            bool: the agent finished (ran out of energy) in slot n
+    ``arrived``             bool: within ``arrival_radius`` of its end point now
+    ``reward_unscaled``     r_i[n] before ``reward_scale`` (0 at reset)
+    ``r_energy`` ...        the six terms of r_i[n]: ``r_energy``, ``r_return_dist``,
+                            ``r_arrival``, ``r_secrecy``, ``r_accel``, ``r_distance``
+    ``fst``                 R^ins[n] (eqn:4.20), Mbit, slot-wide (same for every agent)
+    ``secrecy_throughput``  sum of the scheduled secrecy rates x delta_t, Mbit, slot-wide
+    ``eve_x``, ``eve_y``    Q_E[n], m, slot-wide
+    ``scheduled_index``     D_m: index of the user it served in slot n (0-based), -1 if
+                            none; always -1 for J and at reset
+    ``secrecy_rate``        D_m: secrecy rate of that user, Mbit/s; 0 for J
+    ``fairness_index``      D_m: Jain index f_m[n] of its cluster; 0 for J
+    ``fairness_met``        D_m: the latch I_m[n]; False for J
+    ======================  ===========================================================
+
+    The whole :class:`SlotRecord` of the last slot (every user's rates, the reward
+    terms as arrays, ...) is not in ``infos``: uavsec's own code reads it from
+    :attr:`last_record` (``None`` after ``reset``).
     """
 
     metadata = {"name": "uavsec_parallel_v0", "render_modes": [], "is_parallelizable": True}
@@ -84,9 +115,7 @@ class UavSecParallelEnv(ParallelEnv):
         obs = self.core.reset().astype(np.float32)
         self.agents = self.possible_agents[:]
         self.last_record = None
-        core = self.core
-        infos = {a: {"slot": 0, "x": float(core.pos[i, 0]), "y": float(core.pos[i, 1]),
-                     "energy": float(core.energy[i])} for i, a in enumerate(self.agents)}
+        infos = self._reset_infos()
         return {a: obs[i] for i, a in enumerate(self.agents)}, infos
 
     def _actions(self, actions: dict[str, Any]) -> np.ndarray:
@@ -138,31 +167,42 @@ class UavSecParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, {a: infos[a] for a in live}
 
     _FIELDS = ("x", "y", "speed", "heading", "power", "energy", "accel_violation", "distance_violation", "finished",
-               "arrived", "reward_unscaled")
+               "arrived", "reward_unscaled", "r_energy", "r_return_dist", "r_arrival", "r_secrecy", "r_accel",
+               "r_distance")
     _D_FIELDS = ("scheduled_index", "secrecy_rate", "fairness_index", "fairness_met")
-    _TERMS = ("energy", "return_dist", "arrival", "secrecy", "accel", "distance")
+    _J_ROW = (-1, 0.0, 0.0, False)  # J has no users: the D-only fields at their "none" values
+    INFO_KEYS = ("slot",) + _FIELDS + ("fst", "secrecy_throughput", "eve_x", "eve_y") + _D_FIELDS
+
+    def _assemble(self, slot: int, cols, common: tuple, d_cols) -> dict[str, dict[str, Any]]:
+        """One flat dict per agent from per-agent columns, slot-wide numbers and the D-only columns."""
+        rows = zip(*(c.tolist() for c in cols))  # tolist per field, then one tuple per agent
+        d_rows = list(zip(*(c.tolist() for c in d_cols)))
+        d_rows += [self._J_ROW] * (len(self.possible_agents) - len(d_rows))
+        keys = self.INFO_KEYS
+        return {a: dict(zip(keys, (slot, *row, *common, *d_row)))
+                for a, row, d_row in zip(self.possible_agents, rows, d_rows)}
 
     def _infos(self, rec: SlotRecord) -> dict[str, dict[str, Any]]:
-        """Per-agent info: the agent's slice of the slot record plus the slot-wide numbers."""
+        """Per-agent info after a slot: the agent's slice of the slot record plus the slot-wide numbers."""
         t = rec.terms
         cols = (rec.pos[:, 0], rec.pos[:, 1], rec.speed, rec.heading, rec.power, rec.energy, rec.accel_violation,
-                rec.distance_violation, rec.finished, rec.arrived, rec.reward)
-        rows = zip(*(c.tolist() for c in cols))  # tolist per field, then one tuple per agent
-        terms = zip(*(x.tolist() for x in (t.energy, t.return_dist, t.arrival, t.secrecy, t.accel, t.distance)))
-        d_rows = zip(*(x.tolist() for x in (rec.scheduled, rec.scheduled_rate, rec.jain, rec.latch)))
-        common = {"slot": rec.slot, "fst": rec.fst, "secrecy_throughput": rec.secrecy_throughput,
-                  "eve_pos": tuple(rec.eve_pos.tolist()), "record": rec}
-        infos = {}
-        for a, row, term in zip(self.possible_agents, rows, terms):
-            info = dict(zip(self._FIELDS, row))
-            info["reward_terms"] = dict(zip(self._TERMS, term))
-            info.update(common)
-            infos[a] = info
-        for a, d_row in zip(self.possible_agents, d_rows):  # D1..DM: scheduling and fairness
-            info = infos[a]
-            info.update(zip(self._D_FIELDS, d_row))
-            info["scheduled_user"] = self._user_names[d_row[0]]
-        return infos
+                rec.distance_violation, rec.finished, rec.arrived, rec.reward,
+                t.energy, t.return_dist, t.arrival, t.secrecy, t.accel, t.distance)
+        common = (float(rec.fst), float(rec.secrecy_throughput), float(rec.eve_pos[0]), float(rec.eve_pos[1]))
+        return self._assemble(int(rec.slot), cols, common,
+                              (rec.scheduled, rec.scheduled_rate, rec.jain, rec.latch))
+
+    def _reset_infos(self) -> dict[str, dict[str, Any]]:
+        """Per-agent info of the start state, with the keys and types of :meth:`_infos`."""
+        core = self.core
+        a, m = len(self.possible_agents), core.num_d
+        zero, no = np.zeros(a), np.zeros(a, dtype=bool)
+        arrived = core.dist_end <= self.cfg.scenario.arrival_radius
+        cols = (core.pos[:, 0], core.pos[:, 1], core.speed, zero, zero, core.energy, no, no, no, arrived,
+                zero, zero, zero, zero, zero, zero, zero)
+        common = (0.0, 0.0, float(core.eve_pos[0]), float(core.eve_pos[1]))
+        d_cols = (np.full(m, -1), np.zeros(m), np.asarray(core.jain, dtype=float), np.asarray(core.latch, dtype=bool))
+        return self._assemble(0, cols, common, d_cols)
 
     def state(self) -> np.ndarray:
         """Global state for centralised critics: every agent's observation, concatenated (float32)."""
