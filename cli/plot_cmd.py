@@ -18,8 +18,9 @@ NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10
               help="Where to find runs: a runs folder (<dir>/<scheme>*/), a sweep folder (sweep.json) or figures/data.")
 @click.option("--run", "run_items", multiple=True, metavar="SCHEME=DIR",
               help="Use this run folder for SCHEME (repeatable), e.g. --run ben2=runs/ben2_long.")
-@click.option("--out", "out_dir", default="figures", show_default=True, type=click.Path(file_okay=False),
-              help="Folder the figures (and bench.csv/bench.md) are written to.")
+@click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
+              help="Folder the figures (and bench.csv/bench.md) are written to. Default: <runs-dir>/figures, "
+                   "beside the runs they are drawn from; the committed figures/ only with --out figures.")
 @click.option("--format", "fmt", default="png,pdf", show_default=True, help="Comma-separated: png, pdf, svg.")
 @click.option("--window", default=20, show_default=True, type=click.IntRange(min=1),
               help="Moving-average window (episodes) of the training curves.")
@@ -27,7 +28,7 @@ NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10
               help="Scheme whose losses/violations (Figs. 5, 6) and evaluation episode (Figs. 7-10b) are drawn.")
 def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], out_dir: str, fmt: str,
             window: int, scheme: str) -> None:
-    """Draw figures from saved runs (never from memory) into --out.
+    """Draw figures from saved runs (never from memory) into --out (default <runs-dir>/figures).
 
     \b
     NAME: fig3 (reward, secrecy throughput, fairness per episode), fig4 (average speed),
@@ -38,18 +39,19 @@ def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], o
 
     \b
     Examples:
-      uavsec plot all                              # latest run of each scheme under runs/
-      uavsec plot all --runs-dir figures/data      # redraw the committed figures
+      uavsec plot all                              # latest run of each scheme under runs/ -> runs/figures/
+      uavsec plot all --runs-dir figures/data --out figures   # redraw the committed figures
       uavsec plot fig3 sweep --runs-dir runs/sweep # mean and 95% band across seeds
       uavsec plot fig10 --run sctpd=runs/sctpd_2 --format pdf
     """
     from uavsec.plots import make_figures
-    from uavsec.plots.runs import find_runs
+    from uavsec.runs import find_runs
     from uavsec.plots.style import parse_formats
 
     formats = parse_formats(fmt)
     runset = find_runs(runs_dir, explicit=parse_runs(run_items))
-    paths = make_figures(names, runset, out_dir, formats=formats, window=window, scheme=scheme)
+    out = out_dir if out_dir is not None else f"{runs_dir}/figures"
+    paths = make_figures(names, runset, out, formats=formats, window=window, scheme=scheme)
     if runset.note:
         click.echo(f"note: {runset.note}", err=True)
     for p in paths:

@@ -27,7 +27,7 @@ from uavsec.export import episode_tables
 from uavsec.metrics import episode_metrics, episode_summary, metric_columns, run_episode
 from uavsec.plots import bench, episode, make_figures, plot_all, style, sweep, training
 from uavsec.plots.layout import plot_layout
-from uavsec.plots.runs import RunData, find_runs, sweep_frame
+from uavsec.runs import EpisodeMap, RunData, find_runs, sweep_frame
 from uavsec.plots.style import moving_average
 from uavsec.plots.training import mean_ci
 from uavsec.scenario import build_scenario
@@ -100,6 +100,11 @@ def slot_tables(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, pd.Da
     return {"uav_slots": uav, "user_slots": pd.DataFrame(users)}
 
 
+def episode_map(env: SecureUavEnv) -> EpisodeMap:
+    """What an evaluation's log header says of the map, for the in-memory episodes of ``sim``."""
+    return EpisodeMap(env.users, env.cluster_of, env.num_d, dict(zip(env.agents, env.end)))
+
+
 def metrics_table(env: SecureUavEnv, episodes: int, seed: int) -> pd.DataFrame:
     """metrics.csv of a few real episodes; the learner's losses are a made-up decaying series."""
     rng = np.random.default_rng(seed)
@@ -110,6 +115,7 @@ def metrics_table(env: SecureUavEnv, episodes: int, seed: int) -> pd.DataFrame:
         for a in env.agents:
             row[f"actor_loss_{a}"] = -ep + rng.normal()
             row[f"critic_loss_{a}"] = 100 * np.exp(-ep / 3) + rng.uniform()
+            row[f"saturation_{a}"] = 0.0  # a learner column the figures do not read
         rows.append(row)
     return pd.DataFrame(rows)[metric_columns(env.agents)]
 
@@ -221,9 +227,10 @@ def test_mean_ci_matches_hand_computed_t():
 
 
 def test_metrics_contract_matches():
+    # uavsec.runs repeats the metrics.csv columns it checks (it must not import the environment): a subset
     from uavsec import metrics as mod
-    from uavsec.plots import runs
-    assert runs.EPISODE_COLUMNS == mod.EPISODE_COLUMNS and runs.PER_AGENT == mod.PER_AGENT
+    from uavsec import runs
+    assert runs.EPISODE_COLUMNS == mod.EPISODE_COLUMNS and set(runs.PER_AGENT) <= set(mod.PER_AGENT)
 
 
 def test_moving_average():
@@ -270,7 +277,7 @@ def test_episode_figures(tmp_path, sim, metrics, case):
     check(d, "fig9")
     assert len(d.figure.axes) == 1 and len(d.figure.axes[0].lines) == m + 1  # clusters + k_f
 
-    d = episode.fig10a(uav, env.scenario, out("fig10a"))
+    d = episode.fig10a(uav, episode_map(env), out("fig10a"))
     check(d, "fig10a")
     ax = d.figure.axes[0]
     assert len(ax.lines) == a + 1  # every UAV's path and E's
@@ -282,7 +289,7 @@ def test_episode_figures(tmp_path, sim, metrics, case):
     assert len(d.figure.axes[0].lines) == a
     assert max(d.figure.axes[0].lines[0].get_ydata()) <= env.s.uav_max_power + 1e-9
 
-    d = episode.fig10(uav, env.scenario, metrics, out("fig10"))
+    d = episode.fig10(uav, episode_map(env), metrics, out("fig10"))
     check(d, "fig10")
     assert [ax.get_title()[:3] for ax in d.figure.axes] == ["(a)", "(b)", "(c)"]
 
@@ -368,6 +375,19 @@ def test_plot_all_from_real_evaluations(tmp_path):
     expected = [f"fig{i}.png" for i in range(3, 11)] + ["bench.csv", "bench.md", "bench.png"]
     assert names == sorted(expected)
     assert all(p.stat().st_size > 0 for p in paths)
+
+
+def test_episode_map_is_the_logs_header(tmp_path):
+    """Fig. 10's users, clusters and end points come from the evaluation's own log, not a rebuilt scenario."""
+    run = write_run(tmp_path / "run", "ben2", episodes=2, m=3)
+    env = make_env("ben2", 3)
+    got = find_runs(run.path).require("ben2")[0].episode_map()
+    want = episode_map(env)
+    np.testing.assert_array_equal(got.users, want.users)
+    np.testing.assert_array_equal(got.cluster_of, want.cluster_of)
+    assert got.num_clusters == 3 and sorted(got.ends) == ["D1", "D2", "D3"]
+    for a in got.ends:
+        np.testing.assert_array_equal(got.ends[a], want.ends[a])
 
 
 def test_helper_tables_match_the_exporter(tmp_path):

@@ -17,9 +17,9 @@ from .config import SCHEMES
 from .env import SecureUavEnv
 from .errors import InputFileError
 from .evaluate import evaluate_policy
-from .learner import load_policy
 from .metrics import Policy
-from .train import RunFiles, default_run_dir, load_run_config, load_run_scenario
+from .runs import (RunFiles, default_run_dir, eval_is_current, load_policy, load_run_config,  # noqa: F401
+                   load_run_scenario)
 
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
@@ -82,14 +82,6 @@ def bench_tables(rows: list[dict]) -> tuple[str, str]:
     md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
     return buf.getvalue(), "\n".join(md) + "\n"
-
-
-def eval_is_current(run_dir: str | Path) -> bool:
-    """Whether RUN/eval holds a complete evaluation of the run's current policy."""
-    files = RunFiles(Path(run_dir))
-    summary, mcap = files.root / "eval" / "summary.json", files.root / "eval" / "episode.mcap"
-    return (summary.exists() and mcap.exists() and files.policy.exists()
-            and summary.stat().st_mtime >= files.policy.stat().st_mtime)
 
 
 def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False) -> Path:

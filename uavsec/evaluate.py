@@ -16,10 +16,9 @@ from .env import SecureUavEnv
 from .errors import UavsecError
 from .metrics import Policy, episode_summary, run_episode
 from .plan import Plan, plan_policy, read_plan
+from .runs import MCAP_NAME, SUMMARY_NAME
 from .scenario import Scenario, build_scenario
 from .telemetry import EpisodeLogWriter
-
-MCAP_NAME, SUMMARY_NAME = "episode.mcap", "summary.json"
 
 
 def check_can_write(out_dir: str | Path, force: bool = False) -> Path:

@@ -23,7 +23,7 @@ import pandas as pd
 
 from .atomic import atomic_path, check_folder
 from .errors import UavsecError
-from .telemetry import read_slots
+from .telemetry_read import read_slots
 
 UAV_COLUMNS = ("slot", "uav", "x", "y", "speed", "heading", "power_w", "energy_j", "accel_violation",
                "distance_violation", "scheduled_user", "secrecy_rate_mbps", "fairness_index", "fairness_met")

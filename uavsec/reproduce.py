@@ -105,7 +105,7 @@ def reproduce_seeds(seeds: int, *, profile: str | None, overrides: tuple[str, ..
     """Several seeds per scheme: a resumable sweep in RUNS/reproduce-seeds, figures with 95% bands."""
     from .claims import claims_report
     from .plots import make_figures
-    from .plots.runs import find_runs
+    from .runs import find_runs
     from .sweep import SweepSpec, run_sweep
 
     sweep_dir = Path(runs_dir) / "reproduce-seeds"

@@ -16,8 +16,6 @@ import csv
 import io
 import shutil
 import signal
-import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,13 +24,14 @@ import torch
 
 from . import __version__
 from .atomic import atomic_path, write_text_atomic
-from .clustering import load_clustering, save_clustering
-from .config import Config, config_from_dict, to_toml
+from .clustering import save_clustering
+from .config import Config, to_toml
 from .env import SecureUavEnv
 from .errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
 from .learner import MADDPG, ReplayBuffer
 from .metrics import episode_metrics, metric_columns
-from .scenario import Scenario, build_scenario
+from .runs import RunFiles, default_run_dir, load_run_config, load_run_scenario  # noqa: F401 (re-exported)
+from .scenario import build_scenario
 
 CHECKPOINT_VERSION = 1
 PROFILES: dict[str, dict[str, Any]] = {
@@ -52,51 +51,6 @@ def apply_profile(cfg: Config, profile: str | None) -> Config:
     for key, value in PROFILES[profile].items():
         setattr(cfg.train, key, value)
     return cfg
-
-
-def default_run_dir(scheme: str, runs_dir: str | Path = "runs") -> Path:
-    """Where `uavsec train` puts a run of ``scheme`` and where eval/plot look for it."""
-    return Path(runs_dir) / scheme
-
-
-@dataclass
-class RunFiles:
-    """Paths inside a run directory."""
-
-    root: Path
-    config: Path = field(init=False)
-    clusters: Path = field(init=False)
-    metrics: Path = field(init=False)
-    checkpoint: Path = field(init=False)
-    policy: Path = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.root = Path(self.root)
-        self.config = self.root / "config.toml"
-        self.clusters = self.root / "clusters.json"
-        self.metrics = self.root / "metrics.csv"
-        self.checkpoint = self.root / "checkpoint.pt"
-        self.policy = self.root / "policy.pt"
-
-
-def load_run_config(run_dir: str | Path) -> Config:
-    """The resolved configuration a run was trained with."""
-    files = RunFiles(Path(run_dir))
-    if not files.root.is_dir():
-        raise InputFileError(f"{files.root}: no such run directory")
-    if not files.config.exists():
-        raise InputFileError(f"{files.config}: missing; {files.root} is not a uavsec run (train one with `uavsec train`)")
-    try:
-        return config_from_dict(tomllib.loads(files.config.read_text()))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(f"{files.config}: malformed TOML: {exc}") from None
-    except ConfigError as exc:
-        raise InputFileError(f"{files.config}: {exc}") from None
-
-
-def load_run_scenario(run_dir: str | Path, cfg: Config) -> Scenario:
-    """The scenario of a run, with the clustering it trained on."""
-    return build_scenario(cfg, load_clustering(RunFiles(Path(run_dir)).clusters))
 
 
 def make_learner(cfg: Config, env: SecureUavEnv) -> tuple[MADDPG, ReplayBuffer]:

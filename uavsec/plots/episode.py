@@ -2,26 +2,24 @@
 
 Inputs are the exporter's tables (``uavsec.export.episode_tables``): ``uav_slots`` (one row
 per slot, 0 = start, per node D1..DM, J, E) and ``user_slots`` (one row per slot from 1 per
-user). Works for any M and without J (Ben2).
+user), and the map of the episode (:class:`uavsec.runs.EpisodeMap`, from the same log's
+header). Works for any M and without J (Ben2).
 """
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.patches import Rectangle
 
+from ..runs import EpisodeMap
 from .layout import draw_stars, draw_users
 from .style import (COLUMN_IN, EVE_COLOR, FORMATS, PAGE_IN, Drawn, agent_color, finish, new_figure, panel_title,
                     style)
 from .training import Metrics, _legend, draw_fst
-
-if TYPE_CHECKING:  # pragma: no cover
-    from ..scenario import Scenario
-
 
 def _node_key(name: str) -> tuple:
     return (name == "E", name == "J", int(name[1:]) if name[1:].isdigit() else 0, name)
@@ -143,17 +141,12 @@ def fig9(uav_slots: pd.DataFrame, out_base: str | Path | None = None, *, k_f: fl
 
 # ------------------------------------------------------------------ Fig. 10 (a), (b)
 
-def endpoints(scenario: Scenario, names: Sequence[str]) -> np.ndarray:
-    """q^F of each named UAV (D_m -> uav_end[m], J -> jammer_end)."""
-    return np.array([scenario.jammer_end if n == "J" else scenario.uav_end[int(n[1:]) - 1] for n in names], float)
-
-
-def draw_trajectories(ax: Axes, uav_slots: pd.DataFrame, scenario: Scenario, area: float | None = None) -> None:
+def draw_trajectories(ax: Axes, uav_slots: pd.DataFrame, layout: EpisodeMap, area: float | None = None) -> None:
     """2-D paths of D1..DM, J and E with the users of each cluster; start (filled) and end
     (hollow) stars of every UAV; an arrow head on E's path; the square area [0, area]^2 when given."""
     if area is not None:
         ax.add_patch(Rectangle((0, 0), area, area, fill=False, ec="0.6", lw=0.6, ls=":", zorder=1))
-    draw_users(ax, scenario.clustering)
+    draw_users(ax, layout)
     names = nodes(uav_slots, "uav")
     for n in names:
         r = node_rows(uav_slots, n)
@@ -166,7 +159,8 @@ def draw_trajectories(ax: Axes, uav_slots: pd.DataFrame, scenario: Scenario, are
                     arrowprops=dict(arrowstyle="-|>", color=EVE_COLOR, lw=0.8, shrinkA=0, shrinkB=0))
     starts = np.array([node_rows(uav_slots, n)[["x", "y"]].to_numpy(float)[0] for n in names])
     draw_stars(ax, starts, names, filled=True, label="start", annotate=False)
-    draw_stars(ax, endpoints(scenario, names), names, filled=False, label="end", annotate=False)
+    ends = np.array([layout.ends[n] for n in names], float)
+    draw_stars(ax, ends, names, filled=False, label="end", annotate=False)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.margins(0.06)
@@ -187,12 +181,13 @@ def _traj_legend(ax: Axes) -> None:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=4, fontsize=5.5)
 
 
-def fig10a(uav_slots: pd.DataFrame, scenario: Scenario, out_base: str | Path | None = None, *,
+def fig10a(uav_slots: pd.DataFrame, layout: EpisodeMap, out_base: str | Path | None = None, *,
            area: float | None = None, formats: Sequence[str] = FORMATS) -> Drawn:
-    """Fig. 10(a), the flight trajectory of the UAVs (``area``: side of the square area, drawn dotted)."""
+    """Fig. 10(a), the flight trajectory of the UAVs (``area``: side of the square area, drawn dotted);
+    ``layout`` (users, clusters, end points) is the header of the same episode log."""
     with style():
         fig, (ax,) = new_figure(1, 1, COLUMN_IN, 3.6)
-        draw_trajectories(ax, uav_slots, scenario, area)
+        draw_trajectories(ax, uav_slots, layout, area)
         panel_title(ax, 0, "The flight trajectory of the UAVs.")
         _traj_legend(ax)
         return finish(fig, out_base, formats)
@@ -209,12 +204,12 @@ def fig10b(uav_slots: pd.DataFrame, out_base: str | Path | None = None, *,
         return finish(fig, out_base, formats)
 
 
-def fig10(uav_slots: pd.DataFrame, scenario: Scenario, metrics: Metrics, out_base: str | Path | None = None, *,
+def fig10(uav_slots: pd.DataFrame, layout: EpisodeMap, metrics: Metrics, out_base: str | Path | None = None, *,
           window: int = 20, area: float | None = None, formats: Sequence[str] = FORMATS) -> Drawn:
     """Fig. 10 as in the paper: (a) trajectories, (b) transmit power, (c) FST per training episode."""
     with style():
         fig, axes = new_figure(3, 3, PAGE_IN, 2.9)
-        draw_trajectories(axes[0], uav_slots, scenario, area)
+        draw_trajectories(axes[0], uav_slots, layout, area)
         panel_title(axes[0], 0, "The flight trajectory of the UAVs.")
         _traj_legend(axes[0])
         draw_power(axes[1], uav_slots)

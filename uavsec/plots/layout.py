@@ -12,11 +12,13 @@ from .style import COLUMN_IN, EVE_COLOR, FORMATS, agent_color, finish, new_figur
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..clustering import Clustering
+    from ..runs import EpisodeMap
     from ..scenario import Scenario
 
 
-def draw_users(ax: Axes, clustering: Clustering, label: bool = True) -> None:
-    """Users as dots in the colour of their cluster's UAV (D_m), labelled U1..UK."""
+def draw_users(ax: Axes, clustering: "Clustering | EpisodeMap", label: bool = True) -> None:
+    """Users as dots in the colour of their cluster's UAV (D_m), labelled U1..UK (from a clustering or
+    an episode log's map: both have ``users``, ``cluster_of`` and ``num_clusters``)."""
     users, of = clustering.users, clustering.cluster_of
     colors = [agent_color(f"D{c + 1}") for c in of]
     ax.scatter(users[:, 0], users[:, 1], c=colors, s=14, marker="o", edgecolors="k", linewidths=0.4, zorder=3)

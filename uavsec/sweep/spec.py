@@ -10,9 +10,7 @@ from typing import Any, Sequence
 
 from ..config import SCHEMES, Config, load_config, parse_set
 from ..errors import ConfigError
-
-SWEEP_FILE = "sweep.json"
-SWEEP_FORMAT, SWEEP_VERSION = "uavsec-sweep", 1
+from ..runs import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F401 (the sweep.json reader lives in runs)
 STATUSES = ("pending", "running", "done", "failed")
 TRAIN_METRICS = ("fst_mbit", "avg_cum_secrecy_mbit", "avg_fairness", "avg_speed")  # metrics.csv columns
 EVAL_METRICS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")                   # eval/summary.json keys

@@ -8,24 +8,14 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from .. import __version__
-from ..atomic import read_json, write_text_atomic
+from ..atomic import write_text_atomic
 from ..errors import InputFileError, UavsecError
+from ..runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
 
 
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def read_sweep_file(sweep_dir: str | Path) -> dict:
-    """The parsed sweep.json (one-line InputFileError if missing or malformed)."""
-    path = Path(sweep_dir) / SWEEP_FILE
-    data = read_json(path, missing=f"{Path(sweep_dir)} is not a sweep (make one with `uavsec sweep`)")
-    if not isinstance(data, dict) or data.get("format") != SWEEP_FORMAT or not isinstance(data.get("trials"), list):
-        raise InputFileError(f"{path}: not a uavsec sweep file")
-    if data.get("version") != SWEEP_VERSION:
-        raise InputFileError(f"{path}: sweep file version {data.get('version')} (this uavsec reads {SWEEP_VERSION})")
-    return data
 
 
 def load_spec(sweep_dir: str | Path) -> SweepSpec:
@@ -62,8 +52,6 @@ def _sweep_lock(sweep_dir: Path) -> Iterator[None]:
 
 def trial_state(run_dir: str | Path) -> str:
     """'done' (policy + current evaluation), 'evaluate' (policy only), 'resume' (checkpoint) or 'fresh'."""
-    from ..bench import eval_is_current  # noqa: PLC0415
-
     run_dir = Path(run_dir)
     if (run_dir / "policy.pt").exists():
         return "done" if eval_is_current(run_dir) else "evaluate"

@@ -1,0 +1,88 @@
+"""Import layering: physics below everything, figures on the run-files layer, nothing on the CLI.
+
+- the per-equation physics modules import nothing of the environment, the learner, I/O,
+  figures, the sweep or the CLI;
+- ``uavsec.plots`` (and the run-files layer it stands on) loads neither the environment, the
+  learner, the sweep runner nor torch, and the figures draw from a run folder alone;
+- no module of the package imports the CLI.
+"""
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "uavsec"
+PHYSICS = ("channel", "kinematics", "energy", "fairness", "rewards")
+GEOMETRY = ("scenario", "clustering")
+NOT_UNDER_PHYSICS = ("env", "pz_env", "learner", "plots", "cli", "sweep", "train", "evaluate", "bench", "reproduce")
+IO = ("atomic", "telemetry", "telemetry_read", "export", "runs")
+NOT_UNDER_PLOTS = ("uavsec.env", "uavsec.pz_env", "uavsec.learner", "uavsec.sweep.backends", "uavsec.sweep.runner",
+                   "uavsec.train", "torch")
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Every uavsec module ``path`` imports, at the top or inside functions, as dotted names."""
+    here = path.relative_to(ROOT).with_suffix("").parts  # ("uavsec", "plots", "episode")
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = list(here[:len(here) - node.level]) if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            out.add(mod)
+            out |= {f"{mod}.{a.name}" for a in node.names}  # `from . import channel`
+    return {m for m in out if m == "uavsec" or m.startswith("uavsec.")}
+
+
+def loaded_after(code: str) -> list[str]:
+    """The modules a fresh interpreter has loaded after running ``code``."""
+    prog = f"import sys, json\n{code}\nprint(json.dumps(sorted(sys.modules)))"
+    proc = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def offending(loaded: list[str], banned: tuple[str, ...]) -> list[str]:
+    return [m for m in loaded if any(m == b or m.startswith(b + ".") for b in banned)]
+
+
+@pytest.mark.parametrize("name", PHYSICS + GEOMETRY)
+def test_physics_imports_nothing_above_it(name):
+    banned = NOT_UNDER_PHYSICS + (IO if name in PHYSICS else ())
+    mods = imported_modules(PKG / f"{name}.py")
+    bad = [m for m in mods if any(m == f"uavsec.{b}" or m.startswith(f"uavsec.{b}.") for b in banned)]
+    assert not bad, f"uavsec.{name} imports {bad}"
+
+
+def test_physics_loads_no_environment_learner_or_torch():
+    loaded = loaded_after("; ".join(f"import uavsec.{m}" for m in PHYSICS + GEOMETRY))
+    assert not offending(loaded, NOT_UNDER_PLOTS + ("uavsec.plots", "uavsec.cli", "uavsec.sweep"))
+
+
+def test_plots_load_no_environment_learner_sweep_runner_or_torch():
+    loaded = loaded_after("import uavsec.plots, uavsec.plots.layout, uavsec.runs, uavsec.export, uavsec.claims")
+    assert not offending(loaded, NOT_UNDER_PLOTS)
+
+
+def test_figures_draw_from_a_run_folder_alone(tmp_path):
+    # the committed seed-0 runs: training curves, an evaluation figure and Fig. 10 (its map from the log)
+    code = (f"from uavsec.plots import make_figures\nfrom uavsec.runs import find_runs\n"
+            f"paths = make_figures(['fig4', 'fig9', 'fig10'], find_runs({str(ROOT / 'figures' / 'data')!r}), "
+            f"{str(tmp_path)!r}, formats=('png',))")
+    loaded = loaded_after(code)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig10.png", "fig4.png", "fig9.png"]
+    # nothing rebuilt: no environment, learner or torch, and no scenario or clustering either
+    assert not offending(loaded, NOT_UNDER_PLOTS + ("uavsec.scenario", "uavsec.clustering", "sklearn"))
+
+
+def test_nothing_in_the_package_imports_the_cli():
+    bad = {str(p.relative_to(ROOT)): sorted(m for m in imported_modules(p) if m.startswith("uavsec.cli"))
+           for p in PKG.rglob("*.py")}
+    assert not {k: v for k, v in bad.items() if v}
