@@ -114,3 +114,25 @@ def test_torchrl_pettingzoo_wrapper_specs_and_rollout(group_map):
         assert set(info.keys()) == set(UavSecParallelEnv.INFO_KEYS)
         assert torch.isfinite(info["energy"]).all() and torch.isfinite(td["next", group, "reward"]).all()
         assert info["slot"].max() >= 78
+
+
+@pytest.mark.slow
+def test_outside_maddpg_example_runs_one_short_episode(tmp_path):
+    # examples/outside_maddpg.py end to end, with a tiny batch so that updates start within the episode
+    pytest.importorskip("torchrl")
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "outside_maddpg.py"
+    spec = importlib.util.spec_from_file_location("outside_maddpg", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--episodes", "1", "--out", str(tmp_path), "--set", "train.batch_size=16",
+                     "--set", "train.hidden=[16, 8]"]) == 0
+    rows = (tmp_path / "curve.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[0].startswith("episode,slots,")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["episodes"] == 1 and summary["eval"]["slots"] > 0 and summary["env_steps"] == int(rows[1].split(",")[1])
+    assert np.isfinite(float(rows[1].split(",")[mod.CURVE_COLUMNS.index("loss_value")]))
+    assert (tmp_path / "eval_trajectory.csv").read_text().startswith("slot,agent,x,y,")
