@@ -49,6 +49,16 @@ def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed:
     return load_config(config_path, list(overrides) + extra)
 
 
+PRECISION_HELP = ("Matrix products in fp32, bf16 (bfloat16 autocast; float32 weights, losses, Adam and buffer) "
+                  "or auto (bf16 on CUDA or a CPU with AMX, else fp32). Default: the config's train.precision (auto).")
+
+
+def precision_option(func: Callable) -> Callable:
+    """``--precision auto|fp32|bf16``, passed on as ``--set train.precision=...``."""
+    return click.option("--precision", type=click.Choice(["auto", "fp32", "bf16"]), default=None,
+                        help=PRECISION_HELP)(func)
+
+
 def echo_path(label: str, path: Any) -> None:
     click.echo(f"{label:<14} {path}")
 

@@ -10,7 +10,7 @@ import click
 from uavsec.errors import UavsecError
 from uavsec.train import PROFILES
 
-from .common import config_options, echo_path
+from .common import config_options, echo_path, precision_option
 
 
 @click.command("sweep")
@@ -34,11 +34,12 @@ from .common import config_options, echo_path
 @click.option("--force", is_flag=True, help="Start the sweep in --out over (deletes its trials).")
 @click.option("--summary", "summary_dir", type=click.Path(file_okay=False), default=None, metavar="SWEEP_DIR",
               help="Only (re)write SWEEP_DIR/summary.csv and aggregate.csv and print them.")
+@precision_option
 @click.option("--quiet", is_flag=True, help="No live progress line.")
 def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profile: str | None,
             episodes: int | None, config_path: str | None, overrides: tuple[str, ...], backend: str,
             workers: int | None, address: str | None, out_dir: str, force: bool, summary_dir: str | None,
-            quiet: bool) -> None:
+            precision: str | None, quiet: bool) -> None:
     """Train and evaluate every scheme x seed x grid point, each in SWEEP/<trial>/ like `uavsec train`.
 
     \b
@@ -59,6 +60,7 @@ def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profi
         _print_summary(sw, Path(summary_dir))
         return
     out = Path(out_dir)
+    overrides += (f'train.precision="{precision}"',) if precision else ()
     given = schemes or seeds or grid or overrides or config_path or profile or episodes
     if not given and (out / sw.SWEEP_FILE).exists() and not force:
         spec = sw.load_spec(out)  # continue the stored sweep

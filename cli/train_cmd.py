@@ -6,7 +6,7 @@ import click
 from uavsec.config import parse_set
 from uavsec.train import PROFILES, RunFiles, apply_profile, default_run_dir, load_run_config, train
 
-from .common import config_options, echo_path, resolve_config
+from .common import config_options, echo_path, precision_option, resolve_config
 
 SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
 
@@ -32,10 +32,11 @@ SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
 @click.option("--device", default=None, help="cpu or cuda (default: the config's train.device, cpu).")
 @click.option("--threads", type=int, default=None,
               help="torch threads, 0 = all cores (default: the config's train.threads, 0).")
+@precision_option
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def command(scheme: str | None, episodes: int | None, seed: int | None, profile: str | None, config_path: str | None,
             overrides: tuple[str, ...], out_dir: str | None, resume: bool, force: bool, device: str | None,
-            threads: int | None, quiet: bool) -> None:
+            threads: int | None, precision: str | None, quiet: bool) -> None:
     """Train the agents of one scheme (MADDPG with dimension expansion, paper hyper-parameters).
 
     Writes RUN/config.toml, clusters.json, metrics.csv (one row per episode),
@@ -46,6 +47,7 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     """
     extra = [f"train.device=\"{device}\""] if device else []
     extra += [f"train.threads={threads}"] if threads is not None else []
+    extra += [f'train.precision="{precision}"'] if precision else []
     if resume and out_dir and RunFiles(out_dir).config.is_file():  # what the command does not say: the run's
         stored = load_run_config(out_dir)
         scheme = scheme or stored.scheme
@@ -58,7 +60,8 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
         from uavsec.config import validate
 
         validate(cfg)
-    run = train(cfg, out_dir or default_run_dir(cfg.scheme), resume=resume, force=force, progress=not quiet)
+    run = train(cfg, out_dir or default_run_dir(cfg.scheme), resume=resume, force=force, progress=not quiet,
+                notify=lambda message: click.echo(message, err=True))
     echo_path("run", run)
     echo_path("metrics", run / "metrics.csv")
     if not (run / "policy.pt").exists():  # stopped by Ctrl-C after a checkpoint

@@ -3,7 +3,6 @@ buffer, checkpoints, safe loading, determinism and a small learning problem."""
 from __future__ import annotations
 
 import copy
-import importlib.util
 import pickle
 from pathlib import Path
 
@@ -14,7 +13,8 @@ import torch.nn.functional as F
 
 from uavsec.config import TrainConfig
 from uavsec.errors import InputFileError
-from uavsec.learner import MADDPG, Batch, ReplayBuffer, load_policy, safe_torch_load
+from uavsec.learner import MADDPG, Batch, ReplayBuffer, load_policy, resolve_precision, safe_torch_load
+from uavsec.learner.reference import RefMADDPG
 
 A, D, ACT = 3, 16, 3
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +32,7 @@ def _one_thread():
 
 def small_cfg(**kw) -> TrainConfig:
     t = TrainConfig()
-    t.hidden, t.batch_size, t.buffer_size = [32, 16], 64, 1000
+    t.hidden, t.batch_size, t.buffer_size, t.learning_starts, t.precision = [32, 16], 64, 1000, 0, "fp32"
     for k, v in kw.items():
         setattr(t, k, v)
     return t
@@ -56,7 +56,7 @@ def random_batch(B: int = 64, seed: int = 0) -> Batch:
 
 def all_tensors(m: MADDPG) -> list[torch.Tensor]:
     return [p.detach().clone() for net in (m.actor, m.critic, m.target_actor, m.target_critic)
-            for p in net.param_list()]
+            for p in net.parameters()]
 
 
 # ---------------------------------------------------------------- acting
@@ -103,41 +103,126 @@ def test_batched_networks_equal_per_agent_reference():
         q_own = m.critic.forward_own(bt.obs, bt.act, own)
         for i in range(A):
             ac, cr = m.actor, m.critic
-            x = _ref_expand(bt.obs[:, i], ac.exp_weight[i], ac.exp_bias[i], t.expand_dims)
+            x = _ref_expand(bt.obs[:, i], ac.expand.weight[i], ac.expand.bias[i], t.expand_dims)
             assert x.shape[1] == D - 3 + 6
-            torch.testing.assert_close(mu[i], torch.tanh(_ref_mlp(x, ac, i)), rtol=1e-5, atol=1e-6)
-            xs = [_ref_expand(bt.obs[:, j], cr.exp_weight[i], cr.exp_bias[i], t.expand_dims) for j in range(A)]
+            torch.testing.assert_close(mu[i], torch.tanh(_ref_mlp(x, ac.mlp, i)), rtol=1e-5, atol=1e-6)
+            xs = [_ref_expand(bt.obs[:, j], cr.expand.weight[i], cr.expand.bias[i], t.expand_dims) for j in range(A)]
             xc = torch.cat(xs + [bt.act[:, j] for j in range(A)], 1)
-            torch.testing.assert_close(q[i], _ref_mlp(xc, cr, i)[:, 0], rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(q[i], _ref_mlp(xc, cr.mlp, i)[:, 0], rtol=1e-5, atol=1e-5)
             acts = [own[i] if j == i else bt.act[:, j] for j in range(A)]  # slot i replaced
             xo = torch.cat(xs + acts, 1)
-            torch.testing.assert_close(q_own[i], _ref_mlp(xo, cr, i)[:, 0], rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(q_own[i], _ref_mlp(xo, cr.mlp, i)[:, 0], rtol=1e-5, atol=1e-5)
 
 
-def _load_bench():
-    spec = importlib.util.spec_from_file_location("bench_update", ROOT / "benchmarks" / "bench_update.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def _max_diff_to_reference(m: MADDPG, ref: RefMADDPG) -> float:
+    worst = 0.0
+    for name in ("actor", "critic", "target_actor", "target_critic"):
+        stacked = getattr(m, name)
+        for i, ag in enumerate(ref.agents):
+            net = getattr(ag, name)
+            lins = [x for x in net.net if isinstance(x, torch.nn.Linear)]
+            for lin, w, b in zip(lins, stacked.mlp.weights, stacked.mlp.biases):
+                worst = max(worst, float((lin.weight - w[i].t()).abs().max().detach()),
+                            float((lin.bias - b[i, 0]).abs().max().detach()))
+            exp_w = torch.cat([lin.weight[:, 0] for lin in net.expand.lins])
+            worst = max(worst, float((exp_w - stacked.expand.weight[i]).abs().max().detach()))
+    return worst
 
 
-def test_update_equals_per_agent_reference_update():
-    """The benchmark's per-agent MADDPG (nn.Linear, one Adam per network, loops) gives the same update."""
-    bench = _load_bench()
+@pytest.mark.parametrize(("clip", "penalty", "reward_scale"), [(0.5, 1e-3, 10.0), (0.0, 0.0, 1.0), (0.5, 0.1, 1.0)],
+                         ids=["paper-fixes-clipping", "plain-maddpg", "strong-penalty"])
+def test_update_equals_per_agent_reference_update_float64(clip: float, penalty: float, reward_scale: float):
+    """The per-agent MADDPG of uavsec.learner.reference (nn.Linear, one Adam and one clip_grad_norm_ per
+    network, loops) gives the same three updates, in float64 to 1e-12: the batched losses, the
+    per-agent clipping (rewards x10 make it bite) and the actor penalty are exactly the textbook ones."""
+    t = small_cfg(grad_clip=clip, actor_preact_penalty=penalty)
+    m = MADDPG(A, D, train=t, seed=5)
+    for net in (m.actor, m.critic, m.target_actor, m.target_critic):
+        net.to(torch.float64)
+    ref = RefMADDPG(A, D, ACT, t)
+    for ag in ref.agents:
+        for net in (ag.actor, ag.critic, ag.target_actor, ag.target_critic):
+            net.to(torch.float64)
+    ref.load_from(m)
+    bt = random_batch(64, seed=1)
+    bt = Batch(*(x.double() for x in bt))._replace(rew=bt.rew.double() * reward_scale)
+    for _ in range(3):
+        m.update(bt)
+        ref.update(bt)
+    assert _max_diff_to_reference(m, ref) < 1e-12
+
+
+def test_update_equals_per_agent_reference_update_float32():
     t = small_cfg()
     m = MADDPG(A, D, train=t, seed=5)
-    ref = bench.RefMADDPG(A, D, ACT, t)
+    ref = RefMADDPG(A, D, ACT, t)
     ref.load_from(m)
     bt = random_batch(64, seed=1)
     for _ in range(3):
         m.update(bt)
         ref.update(bt)
-    for name in ("actor", "critic", "target_actor", "target_critic"):
-        for i, ag in enumerate(ref.agents):
-            lins = [x for x in getattr(ag, name).net if isinstance(x, torch.nn.Linear)]
-            for lin, w, b in zip(lins, getattr(m, name).weights, getattr(m, name).biases):
-                torch.testing.assert_close(lin.weight, w[i].t(), rtol=0, atol=2e-5)
-                torch.testing.assert_close(lin.bias, b[i, 0], rtol=0, atol=2e-5)
+    assert _max_diff_to_reference(m, ref) < 2e-5
+
+
+def test_bf16_update_stays_close_to_fp32():
+    """Same weights, same 20 batches, bf16 autocast vs fp32: the trained weights stay close.
+
+    bfloat16 keeps 8 bits of mantissa (relative rounding 2^-9 = 0.2%), so one forward pass of
+    a 3-layer net carries ~1% relative error in Q; Adam normalises the gradient, so every step
+    moves a weight by about lr = 1e-3 either way and a rounding difference can flip at most the
+    direction of a step. After 20 steps the weights may differ by <= 20 lr = 0.02, and the
+    actors' outputs by a few percent; much larger would mean a real bug (a loss or target in bf16).
+    """
+    t32, t16 = small_cfg(), small_cfg(precision="bf16")
+    m32, m16 = MADDPG(A, D, train=t32, seed=5), MADDPG(A, D, train=t16, seed=5)
+    batches = [random_batch(64, seed=s) for s in range(20)]
+    first16 = m16.update(batches[0])
+    first32 = m32.update(batches[0])
+    for b in batches[1:]:
+        m32.update(b)
+        m16.update(b)
+    for x, y in zip(all_tensors(m32), all_tensors(m16)):
+        assert float((x - y).abs().max()) < 20 * t32.lr_actor
+    torch.testing.assert_close(first16[1], first32[1], rtol=0.05, atol=1e-3)   # the first critic loss
+    obs = np.random.default_rng(3).random((A, D))
+    assert np.abs(m16.act(obs, explore=False) - m32.act(obs, explore=False)).max() < 0.05
+    assert all(p.dtype == torch.float32 for p in m16.actor.parameters())       # float32 master weights
+    assert all(s["exp_avg"].dtype == torch.float32 for s in m16.critic_opt.state.values())
+
+
+def test_bf16_is_deterministic():
+    def run() -> list[torch.Tensor]:
+        m = MADDPG(A, D, train=small_cfg(precision="bf16"), seed=2)
+        for s in range(3):
+            m.update(random_batch(64, seed=s))
+        return all_tensors(m)
+    assert all(torch.equal(x, y) for x, y in zip(run(), run()))
+
+
+def test_precision_auto_resolves_by_hardware(monkeypatch):
+    assert resolve_precision("fp32") == ("fp32", None) and resolve_precision("bf16") == ("bf16", None)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True)
+    assert resolve_precision("auto", "cpu") == ("bf16", None)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    precision, note = resolve_precision("auto", "cpu")
+    assert precision == "fp32" and "\n" not in note and "AMX" in note
+    assert resolve_precision("auto", "cuda") == ("bf16", None)
+
+
+def test_saturated_actor_recovers_with_the_penalty():
+    """Pre-tanh outputs pushed to +-20 (tanh = +-1 exactly in float32, so -Q gives no gradient):
+    with the pre-activation penalty the actor leaves saturation; without it, it stays."""
+    def saturation_after(penalty: float) -> float:
+        m = MADDPG(A, D, train=small_cfg(actor_preact_penalty=penalty), seed=0)
+        with torch.no_grad():
+            m.actor.mlp.biases[-1].fill_(20.0)
+        for s in range(200):
+            m.update(random_batch(64, seed=s))
+        with torch.no_grad():
+            lam = m.actor(random_batch(256, seed=999).obs.transpose(0, 1))
+        return float((lam.abs() > 0.999).float().mean())
+    assert saturation_after(0.0) == 1.0
+    assert saturation_after(0.1) < 0.5
 
 
 # ---------------------------------------------------------------- update mechanics
@@ -146,7 +231,7 @@ def test_targets_follow_by_tau():
     t = small_cfg(tau=0.25)
     m = MADDPG(A, D, train=t, seed=0)
     with torch.no_grad():  # make targets differ from the online nets first
-        for p in m.target_actor.param_list() + m.target_critic.param_list():
+        for p in [*m.target_actor.parameters(), *m.target_critic.parameters()]:
             p.add_(0.5)
     old = [p.clone() for p in m._target]
     m.update(random_batch())
@@ -378,48 +463,22 @@ def test_cuda_update_matches_cpu():
     assert np.all(np.isfinite(mg.pop_losses()["critic_loss"]))
 
 
-@pytest.mark.parametrize(("agents", "obs_dim", "act_dim", "scalars", "expand", "hidden"), [
-    (3, 16, 3, 3, [2, 3, 1], [32, 16]),
-    (2, 9, 2, 2, [4, 1], [8, 8, 4]),
-    (1, 5, 3, 3, [1, 1, 1], [6]),
-])
-def test_hand_written_gradients_match_autograd(agents: int, obs_dim: int, act_dim: int, scalars: int,
-                                               expand: list[int], hidden: list[int]) -> None:
-    """The update's hand-written backward passes (actor and critic weight gradients, the gradient of
-    critic i w.r.t. agent i's own action) equal torch.autograd through the plain forward, in float64,
-    with unequal dimension-expansion widths."""
-    from uavsec.learner import StackedActor, StackedCritic
+def test_learning_starts_after_the_warm_up():
+    """``learning_starts``: no update before the buffer holds that many transitions, even with a full batch."""
+    t = small_cfg(learning_starts=300)
+    m = MADDPG(A, D, train=t, seed=0)
+    buf = ReplayBuffer(t.buffer_size, A, D, seed=0)
+    fill(buf, 299)
+    assert m.warming_up(buf) and m.step_update(buf) is False
+    fill(buf, 1)
+    assert not m.warming_up(buf) and m.step_update(buf) is True
 
-    dt, batch = torch.float64, 7
-    gen = torch.Generator().manual_seed(1)
-    actor = StackedActor(agents, obs_dim, act_dim, scalars, expand, hidden, gen).to(dt)
-    critic = StackedCritic(agents, obs_dim, act_dim, scalars, expand, hidden, gen).to(dt)
-    torch.manual_seed(0)
-    obs = torch.rand(batch, agents, obs_dim, dtype=dt)
-    act = torch.rand(batch, agents, act_dim, dtype=dt) * 2 - 1
 
-    def worst(ref: tuple[torch.Tensor, ...] | list[torch.Tensor], mine: list[torch.Tensor]) -> float:
-        assert len(ref) == len(mine)
-        assert all(r.shape == m.shape for r, m in zip(ref, mine))
-        return max(float((r - m).abs().max()) for r, m in zip(ref, mine))
-
-    g_mu = torch.randn(agents, batch, act_dim, dtype=dt)
-    ref = torch.autograd.grad((actor(obs.transpose(0, 1)) * g_mu).sum(), actor.param_list())
-    with torch.no_grad():
-        mine = actor.param_grads(actor.forward_taped(obs.transpose(0, 1)), g_mu.clone())
-    assert worst(ref, mine) < 1e-12
-
-    g_q = torch.randn(agents, batch, dtype=dt)
-    ref = torch.autograd.grad((critic(obs, act) * g_q).sum(), critic.param_list())
-    with torch.no_grad():
-        mine = critic.param_grads(critic.forward_taped(obs, act), g_q.clone())
-    assert worst(ref, mine) < 1e-12
-
-    own = (torch.rand(agents, batch, act_dim, dtype=dt) * 2 - 1).requires_grad_()
-    q_own = critic.forward_own(obs, act, own)
-    ref_own = torch.autograd.grad((q_own * g_q).sum(), own)[0]
-    with torch.no_grad():
-        tape = critic.forward_own_taped(obs, act, own.detach())
-        mine_own = critic.own_act_grad(tape, g_q.clone())
-        assert float((tape.out - q_own).abs().max()) < 1e-12
-    assert worst([ref_own], [mine_own]) < 1e-12
+def test_warm_up_actions_are_uniform_and_seeded():
+    m1, m2 = MADDPG(A, D, train=small_cfg(), seed=4), MADDPG(A, D, train=small_cfg(), seed=4)
+    obs = np.full((A, D), 0.5)
+    acts = np.stack([m1.act(obs, uniform=True) for _ in range(400)])
+    assert np.array_equal(acts, np.stack([m2.act(obs, uniform=True) for _ in range(400)]))
+    assert acts.min() < -0.95 and acts.max() > 0.95 and abs(acts.mean()) < 0.05   # U(-1, 1), not the actor
+    lam, clean = m1.act_and_actor(obs, uniform=True)
+    assert np.array_equal(clean, m1.act(obs, explore=False))   # the actor's own output, for the diagnostic

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from uavsec.bench import learned_policy
 from uavsec.config import load_config
@@ -26,11 +27,12 @@ SCENARIO = ['scheme="ben2"', "scenario.num_uavs=1", "scenario.num_users=2", "sce
             "scenario.e_max=3000.0", "rewards.kappa_ar=0.0", "rewards.kappa_nar=0.0", "rewards.kappa_rd1=0.0",
             "rewards.kappa_rd2=0.0", "rewards.kappa_ec=0.0", "train.batch_size=64", "train.buffer_size=5000",
             "train.hidden=[64, 64]", "train.checkpoint_every=100", "train.tau=0.05", "train.threads=1",
-            "train.episodes=30"]
+            "train.episodes=30", "train.learning_starts=300"]
 
 
-def test_learner_beats_random_policy(tmp_path: Path) -> None:
-    cfg = load_config(None, SCENARIO)
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_learner_beats_random_policy(tmp_path: Path, precision: str) -> None:
+    cfg = load_config(None, [*SCENARIO, f'train.precision="{precision}"'])
     run = train(cfg, tmp_path / "run", progress=False)
     env = SecureUavEnv(cfg, build_scenario(cfg))
     learned = episode_metrics(env, run_episode(env, learned_policy(run, env)))["fst_mbit"]

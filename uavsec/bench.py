@@ -52,7 +52,8 @@ def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, sche
     scenario = load_run_scenario(run_dir, cfg)
     env = SecureUavEnv(cfg, scenario)
     policy = learned_policy(run_dir, env)
-    return evaluate_policy(cfg, scenario, policy, Path(out_dir) if out_dir else run_dir / "eval", force=force)
+    return evaluate_policy(cfg, scenario, policy, Path(out_dir) if out_dir else run_dir / "eval", force=force,
+                           extra={"precision": cfg.train.precision})  # the precision the run was trained in
 
 
 def bench_row(scheme: str, summary: dict) -> dict:

@@ -119,6 +119,13 @@ class TrainConfig:
     noise_sigma: float = F(0.1, "-", "paper", "Gaussian exploration std on the tanh outputs")
     tau: float = F(0.01, "-", "assumption", "soft target update rate")
     updates_per_step: int = F(1, "-", "paper", "updates of every agent per environment step")
+    learning_starts: int = F(5000, "transition", "assumption",
+                             "warm-up: uniform-random actions, no update, until the buffer holds this many (at most buffer_size)")
+    actor_preact_penalty: float = F(1e-3, "-", "assumption",
+                                    "weight of mean(pre-tanh actor output^2) in the actor loss (keeps tanh unsaturated)")
+    grad_clip: float = F(0.5, "-", "assumption", "per-agent gradient-norm clip of actors and critics (0 = off)")
+    precision: str = F("auto", "-", "assumption",
+                       "'fp32', 'bf16' (bfloat16 matmuls, float32 weights/losses/Adam/buffer) or 'auto' (bf16 with AMX or CUDA)")
     checkpoint_every: int = F(10, "episode", "assumption", "checkpoint period")
     threads: int = F(0, "-", "assumption", "torch intra-op threads (0 = all cores)")
     device: str = F("cpu", "-", "assumption", "'cpu' or 'cuda'")
@@ -338,6 +345,10 @@ def validate(cfg: Config) -> None:
     need(len(t.expand_dims) == 3 and all(d >= 1 for d in t.expand_dims),
          f"train.expand_dims: three positive sizes [N_d, N_v, N_e], got {t.expand_dims}")
     need(t.updates_per_step >= 0, f"train.updates_per_step: must be >= 0, got {t.updates_per_step}")
+    need(t.learning_starts >= 0, f"train.learning_starts: must be >= 0, got {t.learning_starts}")
+    need(t.actor_preact_penalty >= 0, f"train.actor_preact_penalty: must be >= 0, got {t.actor_preact_penalty}")
+    need(t.grad_clip >= 0, f"train.grad_clip: must be >= 0 (0 = off), got {t.grad_clip}")
+    need(t.precision in ("auto", "fp32", "bf16"), f"train.precision: 'auto', 'fp32' or 'bf16', got {t.precision!r}")
     need(t.checkpoint_every >= 1, f"train.checkpoint_every: must be >= 1, got {t.checkpoint_every}")
     need(t.threads >= 0, f"train.threads: must be >= 0, got {t.threads}")
     need(t.device in ("cpu", "cuda") or t.device.startswith("cuda:"), f"train.device: 'cpu' or 'cuda', got {t.device!r}")

@@ -13,7 +13,7 @@ from .env import SecureUavEnv, SlotRecord
 
 Policy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
-PER_AGENT = ("actor_loss", "critic_loss", "accel_violation", "distance_violation", "arrived", "energy_left")
+PER_AGENT = ("actor_loss", "critic_loss", "saturation", "accel_violation", "distance_violation", "arrived", "energy_left")
 EPISODE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
                    "total_secrecy_mbit", "avg_speed")
 

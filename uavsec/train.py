@@ -13,11 +13,14 @@ weights as an uninterrupted one (same seed, same machine, same thread count).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
+import os
 import shutil
 import signal
+import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -26,14 +29,15 @@ from . import __version__
 from .atomic import atomic_path, write_text_atomic
 from .clustering import save_clustering
 from .config import Config, to_toml
-from .env import SecureUavEnv
+from .env import NUM_SCALARS, SecureUavEnv
 from .errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
-from .learner import MADDPG, ReplayBuffer
+from .learner import MADDPG, ReplayBuffer, resolve_precision
 from .metrics import episode_metrics, metric_columns
 from .runs import RunFiles, default_run_dir, load_run_config, load_run_scenario  # noqa: F401 (re-exported)
 from .scenario import build_scenario
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: autograd networks, warm-up, saturation column
+SATURATED = 0.999  # |lambda| above this counts as a saturated actor output (metrics.csv saturation_*)
 PROFILES: dict[str, dict[str, Any]] = {
     # a few minutes for all three schemes together on a 2-core laptop
     "quick": {"episodes": 12},
@@ -56,7 +60,8 @@ def apply_profile(cfg: Config, profile: str | None) -> Config:
 def make_learner(cfg: Config, env: SecureUavEnv) -> tuple[MADDPG, ReplayBuffer]:
     """The MADDPG agents and replay buffer for this environment."""
     t = cfg.train
-    agent = MADDPG(env.num_agents, env.obs_dim, act_dim=3, num_scalars=3, train=t, seed=cfg.seed, device=t.device)
+    agent = MADDPG(env.num_agents, env.obs_dim, act_dim=3, num_scalars=NUM_SCALARS, train=t, seed=cfg.seed,
+                   device=t.device)
     buffer = ReplayBuffer(t.buffer_size, env.num_agents, env.obs_dim, 3, seed=cfg.seed + 1, device=t.device)
     return agent, buffer
 
@@ -120,14 +125,22 @@ class _GracefulInterrupt:
             signal.signal(signal.SIGINT, self._old)
 
 
-def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool) -> tuple[Config, bool]:
+def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
+                     notify: Callable[[str], None]) -> tuple[Config, bool]:
     """Create or reopen the run directory; returns (config to use, whether a checkpoint is resumed)."""
     exists = files.config.exists() or files.metrics.exists() or files.checkpoint.exists()
     if resume and not files.checkpoint.exists():
-        if files.config.exists():
-            raise InputFileError(f"{files.checkpoint}: missing; the run in {files.root} stopped before its first "
-                                 "checkpoint: start it again with --force")
-        raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
+        if not files.config.exists():
+            raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
+        # killed before its first checkpoint: nothing to lose, so start over with the run's own config
+        run_cfg = load_run_config(files.root)
+        if run_cfg.scheme != cfg.scheme:
+            raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
+        run_cfg.train.episodes = cfg.train.episodes
+        notify(f"note: {files.root} stopped before its first checkpoint; starting it again from its config.toml")
+        shutil.rmtree(files.root)
+        files.root.mkdir(parents=True)
+        return run_cfg, False
     if resume and files.checkpoint.exists():
         run_cfg = load_run_config(files.root)
         if run_cfg.scheme != cfg.scheme:
@@ -143,14 +156,19 @@ def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool) ->
 
 
 def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool = False,
-          progress: bool = True, stop_after: int | None = None) -> Path:
+          progress: bool = True, stop_after: int | None = None,
+          notify: Callable[[str], None] = lambda message: None) -> Path:
     """Train ``cfg.scheme`` into ``run_dir``; returns the run directory.
 
     ``stop_after`` ends after that many episodes of this call (tests use it to
-    simulate an interruption).
+    simulate an interruption); ``notify`` receives one-line notes for the user.
     """
     files = RunFiles(Path(run_dir))
-    cfg, resuming = _prepare_run_dir(cfg, files, resume, force)
+    cfg, resuming = _prepare_run_dir(cfg, files, resume, force, notify)
+    precision, note = resolve_precision(cfg.train.precision, cfg.train.device)
+    if note:
+        notify(note)
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, precision=precision))  # config.toml: as run
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
     if resuming:
@@ -179,23 +197,30 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
         rows, start = list(state["metrics"]), int(state["episode"])
         _write_metrics(files.metrics, columns, rows)
     total = cfg.train.episodes
-    bar = _progress_bar(total, start, cfg.scheme, progress)
+    bar = _progress_bar(total, start, f"{cfg.scheme} [{precision}]", progress)
     scale = cfg.rewards.reward_scale
     done_this_call, last_saved = 0, start
+    pause, pause_marker = _test_pause_point()
     with _GracefulInterrupt() as interrupt:
         for episode in range(start + 1, total + 1):
             obs = env.reset()
             records, updated = [], False
+            saturated = np.zeros(env.num_agents)
             while not env.episode_over:
-                lam = agent.act(obs, explore=True)
+                lam, actor_out = agent.act_and_actor(obs, explore=True, uniform=agent.warming_up(buffer))
                 next_obs, rec = env.step(*env.commands_from_actions(lam))
                 buffer.add(obs, lam, rec.reward * scale, next_obs, rec.finished, rec.acting)
                 updated |= agent.step_update(buffer)
+                saturated += (np.abs(actor_out) > SATURATED).mean(1) * rec.acting
                 records.append(rec)
                 obs = next_obs
+                if pause == (episode, env.slot):
+                    _hold_for_test(pause_marker, interrupt)
             row = {"episode": episode} | episode_metrics(env, records)
             losses = agent.pop_losses()
+            flown = np.maximum(np.stack([r.acting for r in records]).sum(0), 1)
             for i, a in enumerate(env.agents):
+                row[f"saturation_{a}"] = float(saturated[i] / flown[i])
                 row[f"actor_loss_{a}"] = float(losses["actor_loss"][i])
                 row[f"critic_loss_{a}"] = float(losses["critic_loss"][i])
             # losses are NaN by design while the buffer is still filling (no update yet)
@@ -224,8 +249,30 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     return files.root
 
 
-def _progress_bar(total: int, start: int, scheme: str, enabled: bool) -> Any:
+def _test_pause_point() -> tuple[tuple[int, int] | None, Path | None]:
+    """The crash tests' hook, read here only: ``UAVSEC_TEST_PAUSE=EPISODE:SLOT`` holds training after
+    that slot and creates ``UAVSEC_TEST_PAUSE_MARKER``, so a test interrupts a real run at a known
+    point on any machine, however fast or slow."""
+    raw, marker = os.environ.get("UAVSEC_TEST_PAUSE"), os.environ.get("UAVSEC_TEST_PAUSE_MARKER")
+    if not raw:
+        return None, None
+    try:
+        episode, slot = (int(x) for x in raw.split(":"))
+    except ValueError:
+        raise ConfigError(f"UAVSEC_TEST_PAUSE: expected EPISODE:SLOT, got {raw!r}") from None
+    return (episode, slot), Path(marker) if marker else None
+
+
+def _hold_for_test(marker: Path | None, interrupt: "_GracefulInterrupt") -> None:
+    """Announce the pause through ``marker``, then wait for a signal (SIGKILL ends us, SIGINT resumes)."""
+    if marker is not None:
+        marker.touch()
+    while not interrupt.requested:
+        time.sleep(0.01)
+
+
+def _progress_bar(total: int, start: int, label: str, enabled: bool) -> Any:
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, initial=start, desc=f"train {scheme}", unit="ep", disable=not enabled,
+    return tqdm(total=total, initial=start, desc=f"train {label}", unit="ep", disable=not enabled,
                 dynamic_ncols=True)

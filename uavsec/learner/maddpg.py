@@ -4,8 +4,8 @@ All actors are one :class:`StackedActor`, all critics one :class:`StackedCritic`
 (and their target copies), so an update of every agent is a handful of batched
 matmuls, two fused Adam steps and one in-place lerp; there is no Python loop
 over agents and no host sync (``.item()``/``.cpu()``) in :meth:`MADDPG.update`.
-The update builds no autograd graph: the loss gradients below are written out
-by hand and back-propagated with the networks' taped passes (networks.py).
+Gradients come from plain autograd; :mod:`uavsec.learner.reference` is the
+same update written per agent, the tests' oracle and the benchmark's baseline.
 
 Per agent i (standard MADDPG, one shared minibatch for all agents, model.md sec. 10):
 
@@ -14,10 +14,18 @@ Per agent i (standard MADDPG, one shared minibatch for all agents, model.md sec.
   w_i = active_i (transitions where agent i was not flying do not count);
 * actor (after the critic step, as in CleanRL's DDPG): minimise
   -sum_b w_ib Q_i(s, a_1, .., mu_i(o_i), .., a_A) / sum_b w_ib, the other
-  agents' actions taken from the buffer. The critics are held fixed: only the
-  gradient w.r.t. mu_i is propagated, so this loss cannot change (or even
-  compute gradients for) the critics;
+  agents' actions taken from the buffer, plus ``actor_preact_penalty`` times
+  the weighted mean square of mu_i's pre-tanh output (openai/maddpg's 1e-3
+  term: it keeps the tanh out of saturation, where its gradient is exactly 0).
+  Only the actors' gradients are computed (``backward(inputs=...)``);
+* every agent's gradient is clipped to norm ``grad_clip`` on its own (critics
+  and actors), then one Adam step per role;
 * targets: theta' <- (1 - tau) theta' + tau theta.
+
+Precision (``train.precision``): ``bf16`` runs the networks' matrix products
+under bfloat16 autocast; master weights, losses, TD targets, Adam state and the
+replay buffer stay float32. ``auto`` resolves to bf16 on CUDA or a CPU with
+AMX tiles, fp32 elsewhere (:func:`resolve_precision`).
 
 Threads: the caller sets ``torch.set_num_threads``; on the 2-core reference
 machine see ``benchmarks/README.md`` for the measured best setting.
@@ -38,7 +46,7 @@ from ..errors import ConfigError, InputFileError
 from .buffer import Batch, ReplayBuffer
 from .networks import StackedActor, StackedCritic
 
-POLICY_FORMAT = "uavsec-policy/1"
+POLICY_FORMAT = "uavsec-policy/2"  # 2: autograd networks (expansion as a module)
 
 
 def _adam(params: list[Tensor], lr: float) -> torch.optim.Adam:
@@ -95,6 +103,9 @@ class MADDPG:
                  train: TrainConfig | None = None, seed: int = 0, device: str | torch.device | None = None) -> None:
         t = train if train is not None else TrainConfig()
         self.cfg = t
+        if t.precision not in ("fp32", "bf16"):
+            raise ConfigError(f"train.precision: resolve {t.precision!r} with resolve_precision() first")
+        self.precision = t.precision
         self.num_agents, self.obs_dim, self.act_dim, self.num_scalars = num_agents, obs_dim, act_dim, num_scalars
         self.device = torch.device(device if device is not None else t.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
@@ -112,12 +123,10 @@ class MADDPG:
             m.to(self.device)
         for m in (self.target_actor, self.target_critic):
             m.requires_grad_(False)
-        self.actor_params = self.actor.param_list()
-        self.critic_params = self.critic.param_list()
+        self.actor_params = list(self.actor.parameters())
+        self.critic_params = list(self.critic.parameters())
         self._online = self.actor_params + self.critic_params
-        self._target_actor_params = self.target_actor.param_list()
-        self._target_critic_params = self.target_critic.param_list()
-        self._target = self._target_actor_params + self._target_critic_params
+        self._target = list(self.target_actor.parameters()) + list(self.target_critic.parameters())
         self.actor_opt = _adam(self.actor_params, t.lr_actor)
         self.critic_opt = _adam(self.critic_params, t.lr_critic)
         self.noise_gen = torch.Generator(device=self.device)
@@ -129,20 +138,37 @@ class MADDPG:
     # ------------------------------------------------------------ acting
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
-        """``obs (A, obs_dim) -> lambda (A, act_dim)`` in [-1, 1]; Gaussian noise sigma when exploring."""
+    def act(self, obs: np.ndarray, explore: bool = True, uniform: bool = False) -> np.ndarray:
+        """``obs (A, obs_dim) -> lambda (A, act_dim)`` in [-1, 1].
+
+        Exploring adds Gaussian noise sigma; ``uniform`` (the warm-up before
+        learning starts) replaces the actor by uniform random actions.
+        """
+        return self.act_and_actor(obs, explore, uniform)[0]
+
+    @torch.no_grad()
+    def act_and_actor(self, obs: np.ndarray, explore: bool = True,
+                      uniform: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`act` and the actor's own noiseless output (what the saturation diagnostic counts)."""
         x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        lam = self.actor(x[:, None, :], self.actor_params)[:, 0]
-        if explore and self.cfg.noise_sigma > 0:
-            noise = torch.randn(lam.shape, generator=self.noise_gen, device=self.device)
-            lam = (lam + self.cfg.noise_sigma * noise).clamp_(-1.0, 1.0)
-        return lam.cpu().numpy().astype(np.float64)
+        clean = self.actor(x[:, None, :])[:, 0]
+        lam = clean
+        if uniform:
+            lam = torch.rand(clean.shape, generator=self.noise_gen, device=self.device) * 2.0 - 1.0
+        elif explore and self.cfg.noise_sigma > 0:
+            noise = torch.randn(clean.shape, generator=self.noise_gen, device=self.device)
+            lam = (clean + self.cfg.noise_sigma * noise).clamp_(-1.0, 1.0)
+        return lam.cpu().numpy().astype(np.float64), clean.cpu().numpy().astype(np.float64)
 
     # ------------------------------------------------------------ learning
 
-    @torch.no_grad()
     def update(self, batch: Batch) -> tuple[Tensor, Tensor]:
-        """One MADDPG update of every agent on one shared minibatch; returns (actor, critic) losses (A,)."""
+        """One MADDPG update of every agent on one shared minibatch (alg:algorithm1).
+
+        Algorithm 1's order: critics on their TD targets, actors through the
+        updated critics, soft update of the targets. Returns the per-agent
+        (actor, critic) losses ``(A,)``; the actor loss is the -Q term alone.
+        """
         critic_loss = self.critic_step(batch)
         actor_loss = self.actor_step(batch)
         self.soft_update()
@@ -151,50 +177,63 @@ class MADDPG:
         self._loss_count += 1
         return actor_loss, critic_loss
 
+    @torch.no_grad()
+    def td_target(self, batch: Batch) -> Tensor:
+        """``y_i = r_i + gamma (1 - done_i) Q'_i(s', mu'_1(o'_1), .., mu'_A(o'_A))`` (A, B).
+
+        Network outputs are cast back to the batch's dtype (float32 under bf16
+        autocast), so targets and losses are never computed in bfloat16.
+        """
+        with self._autocast():
+            next_act = self.target_actor(batch.next_obs.transpose(0, 1))      # (A, B, act)
+            q_next = self.target_critic(batch.next_obs, next_act.transpose(0, 1)).to(batch.rew.dtype)
+        return batch.rew.t() + self.cfg.gamma * (1.0 - batch.done.t()) * q_next
+
+    def critic_step(self, batch: Batch) -> Tensor:
+        """Adam step of every critic on its weighted TD error (alg:algorithm1); returns the loss (A,)."""
+        y, w = self.td_target(batch), self._weights(batch)
+        with self._autocast():
+            q = self.critic(batch.obs, batch.act).to(y.dtype)
+        loss = ((q - y).square() * w).sum(1)
+        self._step(self.critic_opt, self.critic_params, loss.sum())
+        return loss.detach()
+
+    def actor_step(self, batch: Batch) -> Tensor:
+        """Adam step of every actor through its critic (alg:algorithm1); returns the -Q loss (A,).
+
+        Agent i's own action slot holds mu_i(o_i), the others come from the
+        buffer; the pre-tanh penalty is added to the loss that is minimised.
+        Only the actors receive gradients: the critics are not touched.
+        """
+        w = self._weights(batch)
+        with self._autocast():
+            pre = self.actor.preactivation(batch.obs.transpose(0, 1)).to(w.dtype)  # (A, B, act)
+            q = self.critic.forward_own(batch.obs, batch.act, torch.tanh(pre)).to(w.dtype)
+        loss = -(q * w).sum(1)
+        penalty = (pre.square().mean(-1) * w).sum(1)
+        self._step(self.actor_opt, self.actor_params, (loss + self.cfg.actor_preact_penalty * penalty).sum())
+        return loss.detach()
+
+    def _autocast(self) -> Any:
+        """bfloat16 autocast of the matrix products when ``precision == "bf16"``, else nothing."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+
     def _weights(self, batch: Batch) -> Tensor:
         """Loss weights ``w_ib / sum_b w_ib`` (A, B): active transitions only, no host sync."""
         w = batch.active.t()                                                  # (A, B)
         return w / w.sum(1, keepdim=True).clamp_min(1.0)
 
-    @staticmethod
-    def _step(opt: torch.optim.Adam, params: list[Tensor], grads: list[Tensor]) -> None:
-        """Adam step with hand-computed gradients (they replace ``.grad``; nothing accumulates)."""
-        for p, g in zip(params, grads):
-            p.grad = g
+    def _step(self, opt: torch.optim.Adam, params: list[Tensor], loss: Tensor) -> None:
+        """Gradients of ``loss`` w.r.t. ``params`` only, clipped per agent, then one Adam step.
+
+        Agent i's parameters appear only in agent i's loss term, so the sum of
+        the per-agent losses gives every agent its own gradient.
+        """
+        opt.zero_grad(set_to_none=True)
+        loss.backward(inputs=params)
+        if self.cfg.grad_clip > 0:
+            clip_grad_norm_per_agent(params, self.cfg.grad_clip)
         opt.step()
-
-    @torch.no_grad()
-    def critic_step(self, batch: Batch) -> Tensor:
-        """Adam step of every critic on its TD error (alg:algorithm1); returns the per-agent critic loss (A,).
-
-        Gradient by hand: ``dL_i/dQ_i = 2 w_i (Q_i - y_i) / sum_b w_ib``, then
-        back through the critic MLP (:meth:`StackedCritic.param_grads`).
-        """
-        wn = self._weights(batch)
-        next_act = self.target_actor(batch.next_obs.transpose(0, 1), self._target_actor_params)   # (A, B, act)
-        q_next = self.target_critic(batch.next_obs, next_act.transpose(0, 1), self._target_critic_params)
-        y = batch.rew.t() + self.cfg.gamma * (1.0 - batch.done.t()) * q_next
-        tape = self.critic.forward_taped(batch.obs, batch.act, self.critic_params)
-        diff = tape.out - y                                                   # (A, B)
-        loss = (diff.square() * wn).sum(1)
-        self._step(self.critic_opt, self.critic_params, self.critic.param_grads(tape, (2.0 * wn) * diff))
-        return loss
-
-    @torch.no_grad()
-    def actor_step(self, batch: Batch) -> Tensor:
-        """Adam step of every actor through its (fixed) critic (alg:algorithm1); returns the per-agent actor loss (A,).
-
-        Gradient by hand: ``dL_i/dQ_i = -w_i / sum_b w_ib``, back through critic
-        i to agent i's own action only (:meth:`StackedCritic.own_act_grad`; no
-        critic gradient is computed or touched), then through actor i.
-        """
-        wn = self._weights(batch)
-        actor = self.actor.forward_taped(batch.obs.transpose(0, 1), self.actor_params)    # lambda (A, B, act)
-        critic = self.critic.forward_own_taped(batch.obs, batch.act, actor.out, self.critic_params)
-        loss = -(critic.out * wn).sum(1)
-        g_mu = self.critic.own_act_grad(critic, -wn)                          # slot i of critic i = mu_i
-        self._step(self.actor_opt, self.actor_params, self.actor.param_grads(actor, g_mu))
-        return loss
 
     @torch.no_grad()
     def soft_update(self) -> None:
@@ -202,12 +241,17 @@ class MADDPG:
         torch._foreach_lerp_(self._target, self._online, self.cfg.tau)
 
     def step_update(self, buffer: ReplayBuffer) -> bool:
-        """Algorithm 1's inner loop (alg:algorithm1): once the buffer holds a batch, ``updates_per_step`` updates."""
-        if len(buffer) < self.cfg.batch_size:
+        """Algorithm 1's inner loop (alg:algorithm1): once learning has started, ``updates_per_step`` updates."""
+        if self.warming_up(buffer):
             return False
         for _ in range(self.cfg.updates_per_step):
             self.update(buffer.sample(self.cfg.batch_size))
         return True
+
+    def warming_up(self, buffer: ReplayBuffer) -> bool:
+        """Before learning starts: fewer than ``max(batch_size, learning_starts)`` transitions stored
+        (``learning_starts`` capped at the buffer's capacity, so a small buffer still starts learning)."""
+        return len(buffer) < max(self.cfg.batch_size, min(self.cfg.learning_starts, buffer.capacity))
 
     def pop_losses(self) -> dict[str, np.ndarray]:
         """Mean per-agent actor and critic loss since the last pop (NaN if no update); one sync."""
@@ -273,6 +317,35 @@ class MADDPG:
         state["actor"] = {k: v.cpu() for k, v in state["actor"].items()}
         with atomic_path(path) as tmp:
             torch.save(state, tmp)
+
+
+def resolve_precision(requested: str, device: str | torch.device = "cpu") -> tuple[str, str | None]:
+    """``train.precision`` as run: ``(fp32 | bf16, a one-line note or None)``.
+
+    ``auto`` is bf16 on CUDA and on CPUs with AMX tiles (where bfloat16 matrix
+    products are several times faster), fp32 elsewhere; the note says why.
+    """
+    if requested in ("fp32", "bf16"):
+        return requested, None
+    if requested != "auto":
+        raise ConfigError(f"train.precision: 'auto', 'fp32' or 'bf16', got {requested!r}")
+    if torch.device(device).type == "cuda" or torch.cpu._is_amx_tile_supported():
+        return "bf16", None
+    return "fp32", "precision: auto -> fp32 (this CPU has no AMX tiles, so bfloat16 would not be faster here)"
+
+
+def clip_grad_norm_per_agent(params: list[Tensor], max_norm: float) -> None:
+    """Scale agent a's gradient (slice ``[a]`` of every stacked tensor) to norm <= ``max_norm``.
+
+    Per agent what ``torch.nn.utils.clip_grad_norm_`` does on that agent's own
+    network (the same ``1e-6`` guard), for all agents at once.
+    """
+    grads = [p.grad for p in params if p.grad is not None]
+    num_agents = grads[0].shape[0]
+    sq = torch.stack([g.reshape(num_agents, -1).square().sum(1) for g in grads]).sum(0)   # (A,)
+    scale = (max_norm / (sq.sqrt() + 1e-6)).clamp_(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(num_agents, *([1] * (g.dim() - 1))))
 
 
 def _load_actor(actor: StackedActor, state: Any, meta: dict | None, where: str) -> None:
