@@ -26,6 +26,7 @@ COMMANDS = {
     "reproduce": "reproduce_cmd",
     "sweep": "sweep_cmd",
     "claims": "claims_cmd",
+    "optimise": "optimise_cmd",
 }
 # one-line help shown by `uavsec --help` without importing torch and friends
 SUMMARIES = {
@@ -38,6 +39,7 @@ SUMMARIES = {
     "reproduce": "cluster -> train (3 schemes) -> eval -> plot -> claims, resumable.",
     "sweep": "Many seeds / scenario grids on a local pool or Ray.",
     "claims": "Recompute the paper's eight Section IV claims from saved runs.",
+    "optimise": "Optimised open-loop reference plan (full model knowledge) -> plan.csv.",
 }
 
 

@@ -1,0 +1,112 @@
+"""The optimised reference plan (issue 14): it beats a simple tour on a small scenario, keeps every
+constraint, replays exactly from its CSV, is deterministic, and the CLI keeps the error contract."""
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from uavsec.cli.main import main
+from uavsec.config import load_config
+from uavsec.env import SecureUavEnv
+from uavsec.evaluate import evaluate_plan
+from uavsec.optimise import OptimiseSettings, optimise_plan, plan_frame, restore, snapshot
+from uavsec.optimise.run import tour_fst
+from uavsec.plan import read_plan
+from uavsec.plans import write_plan_csv
+from uavsec.scenario import build_scenario
+
+# a small scenario: 4 random users, 2 D's + J, about 40 slots of energy
+SMALL = ["scenario.num_users=4", 'scenario.user_layout="random"', "scenario.layout_seed=3", "scenario.e_max=5000.0"]
+TINY_BUDGET = OptimiseSettings(rounds=1, iterations=2, population=6, elite=2, polish_rounds=0, power_sweeps=1)
+
+
+@pytest.fixture(scope="module")
+def small():
+    cfg = load_config(None, SMALL)
+    scenario = build_scenario(cfg)
+    return cfg, scenario, optimise_plan(cfg, scenario, TINY_BUDGET, progress=False)
+
+
+def test_snapshot_restore_replays_the_same_slots():
+    cfg = load_config(None, SMALL)
+    env = SecureUavEnv(cfg, build_scenario(cfg))
+    env.reset()
+    rng = np.random.default_rng(0)
+    cmds = [(rng.uniform(0, 20, 3), rng.uniform(-3, 3, 3), rng.uniform(0, 0.3, 3)) for _ in range(30)]
+    for c in cmds[:10]:
+        env.step(*c)
+    snap = snapshot(env)
+    first = [env.step(*c)[1] for c in cmds[10:]]
+    restore(env, snap)
+    again = [env.step(*c)[1] for c in cmds[10:]]
+    for a, b in zip(first, again):
+        assert a.slot == b.slot and a.fst == b.fst
+        np.testing.assert_array_equal(a.pos, b.pos)
+        np.testing.assert_array_equal(a.energy, b.energy)
+        np.testing.assert_array_equal(a.user_rcum, b.user_rcum)
+
+
+def test_optimised_plan_beats_the_tour_and_keeps_every_constraint(small, tmp_path):
+    cfg, scenario, result = small
+    tour = tour_fst(cfg, scenario)
+    assert result.outcome.feasible
+    assert result.outcome.fst > tour, (result.outcome.fst, tour)
+    assert result.stages["power"] >= result.stages["search"] >= result.stages["start"]
+    # the CSV flown by the ordinary plan evaluation gives the same episode, every UAV home, no violation
+    path = write_plan_csv(plan_frame(result), tmp_path / "plan.csv")
+    summary = evaluate_plan(cfg, read_plan(path, cfg), tmp_path / "eval")
+    assert summary["fst_mbit"] == pytest.approx(result.outcome.fst, rel=1e-12)
+    for name, u in summary["uavs"].items():
+        assert u["arrived"], name
+        assert u["accel_violation"] == 0.0 and u["distance_violation"] == 0.0, name
+        assert u["energy_left_j"] <= 0.0, name  # flew until the energy was spent (Algorithm 1)
+
+
+def test_optimiser_is_deterministic_for_a_seed():
+    cfg = load_config(None, SMALL + ["scenario.e_max=2500.0"])
+    scenario = build_scenario(cfg)
+    st = OptimiseSettings(rounds=1, iterations=1, population=3, elite=2, polish_rounds=0, power_sweeps=0)
+    a = optimise_plan(cfg, scenario, st, progress=False)
+    b = optimise_plan(cfg, scenario, st, progress=False)
+    np.testing.assert_array_equal(a.commands, b.commands)
+    assert a.history == b.history
+
+
+def _cli(args: list[str], monkeypatch, capsys) -> tuple[int, str]:
+    monkeypatch.delenv("UAVSEC_DEBUG", raising=False)
+    monkeypatch.setattr(sys, "argv", ["uavsec", *args])
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
+def test_cli_refuses_bad_input_with_one_line(tmp_path, monkeypatch, capsys):
+    code, err = _cli(["optimise", "--out", str(tmp_path / "o"), "--budget", "huge"], monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and "huge" in err
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "plan.csv").write_text("slot,uav,speed,heading,power\n")
+    code, err = _cli(["optimise", "--out", str(tmp_path / "o")], monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and "--force" in err
+    code, err = _cli(["optimise", "--out", str(tmp_path / "p"), "--set", "scenario.num_uavs=0"], monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert not (tmp_path / "p").exists()
+
+
+def test_cli_writes_plan_report_and_evaluation(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "opt"
+    args = ["optimise", "--out", str(out), "--budget", "quick", "--quiet", "--set", "scenario.e_max=2500.0"]
+    for s in SMALL[:3]:
+        args += ["--set", s]
+    code, err = _cli(args, monkeypatch, capsys)
+    assert code == 0, err
+    rep = json.loads((out / "optimise.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert rep["fst_mbit"] == pytest.approx(summary["fst_mbit"]) and rep["feasible"] and rep["all_home"]
+    assert set(rep["references_fst_mbit"]) == {"tour_sctpd", "tour_ben2"}
+    assert (out / "episode.mcap").exists() and (out / "plan.csv").exists() and (out / "config.toml").exists()
