@@ -7,8 +7,8 @@ from uavsec.config import SCHEMES
 
 from .common import parse_runs
 
-NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10a", "fig10b", "fig10c",
-         "bench", "sweep", "all")
+NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10a", "fig10b", "fig10c", "saturation",
+         "bench", "sweep", "jamgain", "all")
 
 
 
@@ -26,16 +26,22 @@ NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10
               help="Moving-average window (episodes) of the training curves.")
 @click.option("--scheme", default="sctpd", show_default=True, type=click.Choice(SCHEMES),
               help="Scheme whose losses/violations (Figs. 5, 6) and evaluation episode (Figs. 7-10b) are drawn.")
+@click.option("--episode", "episode_dir", default=None, type=click.Path(file_okay=False),
+              help="jamgain: run or evaluation folder whose episode is mapped (default: --scheme's run).")
+@click.option("--slot", type=click.IntRange(min=1), default=None,
+              help="jamgain: slot of the map (default: where the best J would add the most).")
 def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], out_dir: str, fmt: str,
-            window: int, scheme: str) -> None:
+            window: int, scheme: str, episode_dir: str | None, slot: int | None) -> None:
     """Draw figures from saved runs (never from memory) into --out (default <runs-dir>/figures).
 
     \b
     NAME: fig3 (reward, secrecy throughput, fairness per episode), fig4 (average speed),
-    fig5 (actor/critic loss), fig6 (constraint violations), fig7 (speed over the flight),
+    fig5 (actor/critic loss), fig6 (constraint violations), saturation (fraction of saturated actor
+    outputs per agent: a collapse at a glance), fig7 (speed over the flight),
     fig8 (scheduling, secrecy rate), fig9 (cluster fairness), fig10 (trajectories, power, FST;
     also fig10a/b/c alone), bench (bars + bench.csv + bench.md), sweep (metrics vs each grid
-    parameter; needs a sweep folder), all.
+    parameter; needs a sweep folder), jamgain (J's best-case gain map of one slot and per slot;
+    --episode, --slot), all.
 
     \b
     Examples:
@@ -49,10 +55,18 @@ def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], o
     from uavsec.plots.style import parse_formats
 
     formats = parse_formats(fmt)
-    runset = find_runs(runs_dir, explicit=parse_runs(run_items))
     out = out_dir if out_dir is not None else f"{runs_dir}/figures"
-    paths = make_figures(names, runset, out, formats=formats, window=window, scheme=scheme)
-    if runset.note:
+    paths, runset = [], None
+    if "jamgain" in names:
+        from uavsec.plots.jamgain import jamgain
+
+        episode = episode_dir or parse_runs(run_items).get(scheme) or f"{runs_dir}/{scheme}"
+        paths += jamgain(episode, out, slot, formats=formats)
+        names = tuple(n for n in names if n != "jamgain")
+    if names:
+        runset = find_runs(runs_dir, explicit=parse_runs(run_items))
+        paths += make_figures(names, runset, out, formats=formats, window=window, scheme=scheme)
+    if runset is not None and runset.note:
         click.echo(f"note: {runset.note}", err=True)
     for p in paths:
         click.echo(str(p))
