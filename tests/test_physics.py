@@ -279,5 +279,5 @@ def test_reward_terms_by_hand():
     assert terms.arrival.tolist() == [-500.0]
     np.testing.assert_allclose(terms.total(), [-170.0 - 500.0])
     # scalars broadcast like numpy arithmetic
-    assert reward_terms(k, 168.49, 1.0, False, 0.0, 0.0, False, False, 1.0, False, False).total()[0] == \
+    assert float(reward_terms(k, 168.49, 1.0, False, 0.0, 0.0, False, False, 1.0, False, False).total()) == \
         pytest.approx(-168.49 + 25.0)

@@ -34,9 +34,12 @@ def reward_terms(k: RewardConfig, power_w: np.ndarray, slot_s: float, returning:
     - r_ar = kappa_ar or kappa_nar at the UAV's last slot (eqn:4.31)
     - r_sec = (kappa_th (1 - xi_rd) + kappa_nth xi_rd) R^ins (eqn:4.32); Ben1 passes its total ST
     - r_A = kappa_A xi_A, r_L = kappa_L xi_L (conAcce, conDis)
+
+    Inputs are arrays over the UAVs (A,), or scalars; the terms broadcast like numpy arithmetic.
     """
-    p, dd, d, ret, last, arr, acc, dis = _as_arrays(power_w, delta_dist, dist_to_end, returning, last_slot, arrived,
-                                                    accel_violation, distance_violation)
+    p, dd, d = (np.asarray(x, dtype=float) for x in (power_w, delta_dist, dist_to_end))
+    ret, last, arr, acc, dis = (np.asarray(x, dtype=bool) for x in (returning, last_slot, arrived, accel_violation,
+                                                                     distance_violation))
     energy = -k.kappa_ec * p * slot_s                                                           # eqn:4.27
     return_dist = np.where(ret, k.kappa_rd1 * dd + k.kappa_rd2 / (1.0 + k.kappa_rd3 * d), 0.0)  # eqn:4.30
     arrival = np.where(last, np.where(arr, k.kappa_ar, k.kappa_nar), 0.0)                      # eqn:4.31
@@ -44,9 +47,3 @@ def reward_terms(k: RewardConfig, power_w: np.ndarray, slot_s: float, returning:
     accel = np.where(acc, k.kappa_a, 0.0)                                                       # conAcce
     distance = np.where(dis, k.kappa_l, 0.0)                                                    # conDis
     return RewardTerms(energy, return_dist, arrival, secrecy, accel, distance)
-
-
-def _as_arrays(*values: object) -> list[np.ndarray]:
-    """Three float inputs, then boolean ones, broadcast to one shape of at least one dimension."""
-    arrays = [np.asarray(x, dtype=float) for x in values[:3]] + [np.asarray(x, dtype=bool) for x in values[3:]]
-    return [np.atleast_1d(x) for x in np.broadcast_arrays(*arrays)]
