@@ -172,7 +172,12 @@ class SecureUavEnv:
         return np.concatenate((np.broadcast_to(shared, (self.num_agents, shared.size)), rcum, own), axis=1)
 
     def step(self, speed_cmd: np.ndarray, heading: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, SlotRecord]:
-        """Advance one slot with physical commands (A,) each; returns (o[n], record)."""
+        """Advance one slot with physical commands (A,) each; returns (o[n], record).
+
+        Moves (:meth:`_move`: eqn:1, eqn:2, eqn:4.14, eqn:4.15), serves (:meth:`_serve`: eqn:4 - eqn:4.21),
+        then judges the slot: return threshold (eqn:4.28, eqn:4.29), arrival (eqn:4.31), separation
+        (eqn:3) and the reward r_i[n] (eqn:4.27 - eqn:4.35, :func:`uavsec.rewards.reward_terms`).
+        """
         s = self.s
         n = self.slot = self.slot + 1
         acting = self.active
@@ -219,7 +224,8 @@ class SecureUavEnv:
                        prop_power=prop_power, accel_violation=accel_v & acting)
 
     def _secrecy(self, pos: np.ndarray, power: np.ndarray, eve: np.ndarray) -> np.ndarray:
-        """R^sec of every user from its cluster's D (eqn:4 - eqn:4.11); J's power only interferes."""
+        """R^sec of every user from its cluster's D: gains (eqn:4, eqn:4.5, eqn:4.6, eqn:4.61, A2A), rates
+        (eqn:4.9, eqn:4.10) and secrecy rates (eqn:4.11); J's power only interferes."""
         m, p = self.num_d, self.chan
         gain_u = channel.a2g_gain(kinematics.horizontal_distances(pos, self.users), p)     # (A, K) eqn:4.6, eqn:4.61
         gain_e = channel.a2a_gain(kinematics.horizontal_distances(pos, eve[None])[:, 0], p)  # (A,)
@@ -229,7 +235,8 @@ class SecureUavEnv:
         return channel.serving_secrecy_rates(channel.secrecy_rates(rate_u, rate_e), self.cluster_of)  # eqn:4.11
 
     def _serve(self, acting: np.ndarray, pos: np.ndarray, power: np.ndarray, eve: np.ndarray) -> _Service:
-        """Fairness and scheduling of the slot (eqn:4.17 - eqn:4.21) on the rates of eqn:4.11."""
+        """Fairness and scheduling of the slot on the rates of eqn:4.11: latch and Jain index (eqn:4.17),
+        factor (eqn:4.18), schedule (eqn:4.19), FST (eqn:4.20), cumulative throughput (eqn:4.21)."""
         m, s, dt = self.num_d, self.s, self.s.slot_s
         sec = self._secrecy(pos, power, eve)
         latch = fairness.update_latch(self.latch, self.jain, s.k_f)                         # eqn:4.17
