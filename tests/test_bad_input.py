@@ -19,9 +19,9 @@ from typing import Callable
 
 import pytest
 import torch
+from conftest import cli_in_process as run_cli
 from mcap.writer import Writer
 
-from uavsec.cli.main import main
 from uavsec.config import load_config
 from uavsec.train import train
 
@@ -32,19 +32,6 @@ TINY_SET = [a for s in TINY for a in ("--set", s)]
 
 
 # ---------------------------------------------------------------- helpers
-
-def run_cli(args: list[str], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> tuple[int, str, str]:
-    """The console entry point in-process: (exit code, stdout, stderr)."""
-    monkeypatch.delenv("UAVSEC_DEBUG", raising=False)
-    monkeypatch.setattr(sys, "argv", ["uavsec", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
 
 def snapshot(root: Path) -> dict[str, tuple[int, int]]:
     """Every file and folder under ``root`` (hidden temp files included) with size and mtime."""

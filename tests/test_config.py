@@ -1,20 +1,14 @@
 """Configuration: defaults from the paper, TOML round trip, --set overrides, one-line validation errors."""
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import cli_subprocess as run_cli
 
 from uavsec.config import Config, load_config, to_toml
 from uavsec.errors import ConfigError
 
-UAVSEC = [sys.executable, "-m", "uavsec.cli.main"]
-
-
-def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([*UAVSEC, *args], capture_output=True, text=True, cwd=cwd)
 
 
 def test_paper_defaults() -> None:

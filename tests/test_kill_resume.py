@@ -3,10 +3,15 @@
 The reference for "nothing lost" is always an uninterrupted run with the same seed, in its
 own process: the interrupted-then-resumed run must end with the same ``metrics.csv`` bytes
 and the same tensors (policy, and the whole final checkpoint: targets, optimisers, buffer).
+
+Where a crash lands is chosen, not timed (issue 10): ``UAVSEC_TEST_PAUSE=EPISODE:SLOT`` makes a
+real ``uavsec train`` process hold right after that slot and create ``UAVSEC_TEST_PAUSE_MARKER``;
+the test waits for the marker, then sends the real SIGKILL or SIGINT. The killed evaluation holds
+the same way through a wrapper that pauses the log writer. So the interruption is mid-run on any
+machine, however fast, slow or loaded, and no test retries.
 """
 from __future__ import annotations
 
-import os
 import random
 import signal
 import subprocess
@@ -19,6 +24,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from conftest import EXE, cli_env
+from conftest import flat_tensors as flat
 
 import uavsec.env
 from uavsec.config import load_config
@@ -27,11 +34,11 @@ from uavsec.export import episode_tables
 from uavsec.telemetry import TruncatedLogWarning
 from uavsec.train import load_checkpoint, train
 
-EXE = Path(sys.executable).with_name("uavsec")
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.hidden=[32, 32]",
         "train.checkpoint_every=2", "train.threads=1"]
 EPISODES = 10
 SEED = 7
+WAIT_S = 300.0   # for one run to reach its hold point: generous, so a slow or loaded machine only waits longer
 
 
 def train_args(out: Path, *extra: str) -> list[str]:
@@ -40,21 +47,8 @@ def train_args(out: Path, *extra: str) -> list[str]:
             "--out", str(out), *extra]
 
 
-def env() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if k != "UAVSEC_DEBUG"} | {"OMP_NUM_THREADS": "1"}
-
-
-def flat(state: object) -> list[torch.Tensor]:
-    """Every tensor of a nested state, in a fixed order (numbers as 0-d tensors)."""
-    if isinstance(state, torch.Tensor):
-        return [state]
-    if isinstance(state, dict):
-        return [t for k in sorted(state, key=str) for t in flat(state[k])]
-    if isinstance(state, (list, tuple)):
-        return [t for v in state for t in flat(v)]
-    if isinstance(state, (int, float)):
-        return [torch.tensor(state)]
-    return []
+def env(**extra: str) -> dict[str, str]:
+    return cli_env(OMP_NUM_THREADS="1", **extra)
 
 
 def assert_same_tensors(a: object, b: object) -> None:
@@ -64,12 +58,34 @@ def assert_same_tensors(a: object, b: object) -> None:
         assert x.dtype == y.dtype and x.shape == y.shape and torch.equal(x, y)
 
 
-def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 90.0) -> None:
+def wait_for(path: Path, proc: subprocess.Popen, timeout: float = WAIT_S) -> None:
     end = time.monotonic() + timeout
     while not path.exists():
-        assert proc.poll() is None, f"training ended (rc {proc.returncode}) before {path.name} appeared"
+        if proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr else ""
+            pytest.fail(f"the process ended (rc {proc.returncode}) before {path.name} appeared: {err}")
         assert time.monotonic() < end, f"no {path} after {timeout} s"
         time.sleep(0.01)
+
+
+def train_held_at(run: Path, episode: int, slot: int) -> subprocess.Popen:
+    """A real ``uavsec train`` of the tiny run into ``run``, holding right after ``slot`` of ``episode``
+    (1-based, as in metrics.csv); returns once it holds there, alive."""
+    marker = run.parent / f"{run.name}.held-{episode}-{slot}"
+    assert not marker.exists()
+    proc = subprocess.Popen(train_args(run), env=env(UAVSEC_TEST_PAUSE=f"{episode}:{slot}",
+                                                     UAVSEC_TEST_PAUSE_MARKER=str(marker)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for(marker, proc)
+    assert proc.poll() is None
+    return proc
+
+
+def resume(run: Path, *args: str) -> subprocess.CompletedProcess:
+    res = subprocess.run([*args] or train_args(run, "--resume"), capture_output=True, text=True, env=env(),
+                         timeout=WAIT_S)
+    assert res.returncode == 0, res.stderr
+    return res
 
 
 def assert_equal_runs(ref: Path, run: Path) -> None:
@@ -86,56 +102,70 @@ def assert_equal_runs(ref: Path, run: Path) -> None:
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The uninterrupted run, in its own process."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    res = subprocess.run(train_args(out), capture_output=True, text=True, env=env(), timeout=120)
+    res = subprocess.run(train_args(out), capture_output=True, text=True, env=env(), timeout=WAIT_S)
     assert res.returncode == 0, res.stderr
     return out
+
+
+def episode_slots(ref: Path) -> list[int]:
+    """Slots flown in each episode of the reference (index 0 = episode 1)."""
+    return [int(n) for n in pd.read_csv(ref / "metrics.csv")["slots"]]
 
 
 # ---------------------------------------------------------------- SIGKILL and SIGINT
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
 def test_sigkill_at_random_moment_then_resume_equals_uninterrupted(reference: Path, tmp_path: Path) -> None:
+    """SIGKILL in the middle of an episode after the first checkpoint, at a seeded random slot."""
     rng = random.Random(20240605)  # seeded: the "random moment" is reproducible
+    episode = rng.randint(3, EPISODES)                       # after the first checkpoint (episode 2)
+    slot = rng.randint(1, episode_slots(reference)[episode - 1])
     run = tmp_path / "run"
-    killed_at = None
-    for attempt in range(4):
-        proc = subprocess.Popen(train_args(run, *(["--force"] if attempt else [])), env=env(),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        wait_for(run / "checkpoint.pt", proc)
-        delay = rng.uniform(0.0, 0.8) / (attempt + 1) if attempt < 3 else 0.0  # a faster machine: kill sooner
-        time.sleep(delay)   # somewhere in the remaining episodes
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=60)
-        if proc.returncode == -signal.SIGKILL and not (run / "policy.pt").exists():
-            killed_at = load_checkpoint(run / "checkpoint.pt")["episode"]
-            break
-    assert killed_at is not None, "could not kill the training before it finished"
-    assert 2 <= killed_at < EPISODES and killed_at % 2 == 0   # checkpoint_every = 2
-    res = subprocess.run(train_args(run, "--resume"), capture_output=True, text=True, env=env(), timeout=120)
-    assert res.returncode == 0, res.stderr
+    proc = train_held_at(run, episode, slot)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGKILL and not (run / "policy.pt").exists()
+    killed_at = load_checkpoint(run / "checkpoint.pt")["episode"]
+    assert killed_at == (episode - 1) // 2 * 2                # the last one written: checkpoint_every = 2
+    resume(run)
     assert_equal_runs(reference, run)
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
 def test_sigint_checkpoints_then_resume_equals_uninterrupted(reference: Path, tmp_path: Path) -> None:
     """Ctrl-C: the current episode is finished and checkpointed, the command exits 130 with a hint, and
     ``--resume`` ends where the uninterrupted run ends."""
     run = tmp_path / "run"
-    proc = subprocess.Popen(train_args(run), env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    wait_for(run / "checkpoint.pt", proc)   # the SIGINT handler is installed before the first episode
+    proc = train_held_at(run, 5, 3)           # episode 5 is off the checkpoint_every = 2 grid
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    out, err = proc.communicate(timeout=WAIT_S)
     assert proc.returncode == 130, err      # a graceful stop, reported as an interruption
     assert "Traceback" not in err and "--resume" in err
     state = load_checkpoint(run / "checkpoint.pt")
     rows = pd.read_csv(run / "metrics.csv")
     # the checkpoint is of the episode during which Ctrl-C came, and metrics.csv agrees with it
-    assert 2 <= state["episode"] < EPISODES and list(rows["episode"]) == list(range(1, state["episode"] + 1))
+    assert state["episode"] == 5 and list(rows["episode"]) == [1, 2, 3, 4, 5]
     assert not (run / "policy.pt").exists()
-    res = subprocess.run(train_args(run, "--resume"), capture_output=True, text=True, env=env(), timeout=120)
-    assert res.returncode == 0, res.stderr
+    resume(run)
+    assert_equal_runs(reference, run)
+
+
+@pytest.mark.slow
+def test_resume_before_first_checkpoint_starts_again_from_config(reference: Path, tmp_path: Path) -> None:
+    """SIGKILL before the first checkpoint (the last slot of episode 2; checkpoint_every = 2): nothing can
+    be lost, so ``--resume`` starts the run again from its config.toml, says so in one line, and ends
+    where the uninterrupted run ends."""
+    run = tmp_path / "run"
+    proc = train_held_at(run, 2, episode_slots(reference)[1])
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    assert (run / "config.toml").is_file() and not (run / "checkpoint.pt").exists()
+    # only what the user types: seed, episodes and the --set overrides come from the run's config.toml
+    res = resume(run, str(EXE), "train", "--quiet", "--resume", "--out", str(run))
+    notes = [line for line in res.stderr.splitlines() if line.startswith("note: ")]
+    assert notes == [f"note: {run} stopped before its first checkpoint; starting it again from its config.toml"]
+    assert "Traceback" not in res.stderr
     assert_equal_runs(reference, run)
 
 
@@ -150,42 +180,60 @@ def _long_plan(path: Path, slots: int = 150) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-@pytest.mark.timeout(180)
+# `uavsec eval` with the episode log's writer holding after slot HOLD (the slot is written and, up to
+# the last flush, on disk), announcing it through the marker file: the kill lands mid-episode.
+_HELD_EVAL = (
+    "import sys, time\n"
+    "from pathlib import Path\n"
+    "from uavsec.telemetry import EpisodeLogWriter\n"
+    "hold, marker = int(sys.argv[1]), Path(sys.argv[2])\n"
+    "write = EpisodeLogWriter.write\n"
+    "def held(self, rec):\n"
+    "    write(self, rec)\n"
+    "    if rec.slot == hold:\n"
+    "        marker.touch()\n"
+    "        while True:\n"
+    "            time.sleep(1)\n"
+    "EpisodeLogWriter.write = held\n"
+    "from uavsec.cli.main import main\n"
+    "sys.argv = ['uavsec'] + sys.argv[3:]\n"
+    "main()\n")
+
+
+@pytest.mark.slow
 def test_killed_evaluation_is_exported_up_to_last_flushed_slot(tmp_path: Path) -> None:
     plan = tmp_path / "plan.csv"
     _long_plan(plan)
     full = tmp_path / "full"
     res = subprocess.run([str(EXE), "eval", "--plan", str(plan), "--out", str(full)], capture_output=True,
-                         text=True, env=env(), timeout=120)
+                         text=True, env=env(), timeout=WAIT_S)
     assert res.returncode == 0, res.stderr
     complete = episode_tables(full / "episode.mcap")
     n_full = int(complete["uav_slots"]["slot"].max())
+    hold = 23
+    assert n_full > hold + 10
 
     out = tmp_path / "killed"
     partial = out / "episode.mcap.partial"
-    proc = subprocess.Popen([str(EXE), "eval", "--plan", str(plan), "--out", str(out)], env=env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    end = time.monotonic() + 90
-    while proc.poll() is None and not (partial.exists() and partial.stat().st_size > 20_000):
-        assert time.monotonic() < end
-        time.sleep(0.002)
+    marker = tmp_path / "held"
+    proc = subprocess.Popen([sys.executable, "-c", _HELD_EVAL, str(hold), str(marker),
+                             "eval", "--plan", str(plan), "--out", str(out)], env=env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for(marker, proc)
     proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
-    if proc.returncode == -signal.SIGKILL and partial.exists():
-        assert not (out / "episode.mcap").exists() and not (out / "summary.json").exists()
-    else:  # the episode outran the kill on this machine: simulate the kill by cutting the finished log
-        data = (out / "episode.mcap").read_bytes()
-        partial.write_bytes(data[: len(data) // 2])
+    proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGKILL and partial.exists()
+    assert not (out / "episode.mcap").exists() and not (out / "summary.json").exists()
     tables = tmp_path / "tables"
     res = subprocess.run([str(EXE), "export", str(partial), "--out", str(tables)], capture_output=True, text=True,
-                         env=env(), timeout=120)
+                         env=env(), timeout=WAIT_S)
     assert res.returncode == 0, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("warning: ") and "episode.mcap.partial" in lines[0]
     uav = pd.read_csv(tables / "uav_slots.csv")
     last = int(uav["slot"].max())
     assert f"up to slot {last}" in lines[0]
-    assert 1 <= last < n_full
+    assert hold - 10 < last <= hold                              # up to the last flush before the kill
     assert sorted(set(uav["slot"])) == list(range(last + 1))      # no gaps: complete slots only
     # what survived is exactly the start of the uninterrupted evaluation (same plan, same numbers)
     ref = complete["uav_slots"][complete["uav_slots"]["slot"] <= last].reset_index(drop=True)
@@ -266,7 +314,7 @@ def test_nan_through_the_cli_is_one_line(tmp_path: Path) -> None:
         "main()\n")
     run = tmp_path / "run"
     res = subprocess.run([sys.executable, "-c", script, *train_args(run)[1:]], capture_output=True, text=True,
-                         env=env(), timeout=120)
+                         env=env(), timeout=WAIT_S)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "NaN or inf" in lines[0], res.stderr

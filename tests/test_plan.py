@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import cli_in_process as run_cli
 
-from uavsec.cli.main import main
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.errors import InputFileError
@@ -22,18 +22,6 @@ from uavsec.scenario import build_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "tour_plan.csv"
-
-
-def run_cli(args: list[str], monkeypatch, capsys) -> tuple[int, str, str]:
-    """Run the real console entry point in-process: (exit code, stdout, stderr)."""
-    monkeypatch.setattr(sys, "argv", ["uavsec", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def plan_text(n: int = 3, agents=("D1", "D2", "J"), rows: list[str] | None = None) -> str:

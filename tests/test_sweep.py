@@ -6,22 +6,17 @@ import csv
 import json
 import math
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import cli_subprocess as run_cli
 
 from uavsec import sweep as sw
 from uavsec.errors import ConfigError, UavsecError
 from uavsec.sweep.runner import _prepare_dir
 
-UAVSEC = [sys.executable, "-m", "uavsec.cli.main"]
 TINY = ["train.batch_size=32", "train.buffer_size=1000", "scenario.max_slots=15"]
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*UAVSEC, *args], capture_output=True, text=True)
 
 
 # ---------------------------------------------------------------- parsing and expansion
@@ -69,7 +64,7 @@ def test_trial_expansion_names_and_precedence() -> None:
     assert (cfg.scheme, cfg.seed, cfg.scenario.jammer_max_power, cfg.scenario.user_layout) == ("ben2", 1, 0.3, "random")
     from uavsec.train import PROFILES
 
-    assert cfg.train.episodes == PROFILES["quick"]["episodes"] == t.episodes != 7
+    assert cfg.train.episodes == PROFILES["quick"]["train"]["episodes"] == t.episodes != 7
     # --episodes beats the profile
     assert sw.SweepSpec.build("sctpd", "0", profile="quick", episodes=3).trials()[0].episodes == 3
     assert [t.name for t in sw.SweepSpec.build("ben1", "4").trials()] == ["ben1-s4"]

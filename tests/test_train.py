@@ -6,6 +6,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
+from conftest import flat_tensors as flat
 
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
@@ -24,16 +25,6 @@ def tiny(scheme: str = "sctpd", episodes: int = 4, seed: int = 0, extra: tuple[s
 
 def weights(run: Path) -> dict[str, torch.Tensor]:
     return torch.load(run / "policy.pt", weights_only=True)
-
-
-def flat(state: object) -> list[torch.Tensor]:
-    if isinstance(state, torch.Tensor):
-        return [state]
-    if isinstance(state, dict):
-        return [t for k in sorted(state) for t in flat(state[k])]
-    if isinstance(state, (list, tuple)):
-        return [t for v in state for t in flat(v)]
-    return []
 
 
 def test_run_layout_and_metrics_columns(tmp_path: Path) -> None:

@@ -1,0 +1,61 @@
+"""Helpers shared by the test files (import them with ``from conftest import ...``).
+
+- :func:`cli_in_process`: the console entry point in this process (monkeypatch + capsys), so a
+  traceback surfaces as an exception;
+- :func:`cli_subprocess`: ``python -m uavsec.cli.main`` in a child process;
+- :func:`cli_env`: the environment for a child ``uavsec`` (no debug tracebacks, no test hooks);
+- :func:`flat_tensors`: every tensor of a nested state, for comparing checkpoints and policies.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+UAVSEC = [sys.executable, "-m", "uavsec.cli.main"]
+EXE = Path(sys.executable).with_name("uavsec")   # the installed console script
+
+
+def cli_env(**extra: str) -> dict[str, str]:
+    """This process's environment without ``UAVSEC_DEBUG`` (one-line errors) and without the
+    crash tests' ``UAVSEC_TEST_*`` hooks, plus ``extra``."""
+    keep = {k: v for k, v in os.environ.items() if k != "UAVSEC_DEBUG" and not k.startswith("UAVSEC_TEST_")}
+    return keep | extra
+
+
+def cli_in_process(args: list[str], monkeypatch: pytest.MonkeyPatch,
+                   capsys: pytest.CaptureFixture) -> tuple[int, str, str]:
+    """The console entry point in-process: (exit code, stdout, stderr)."""
+    from uavsec.cli.main import main
+
+    monkeypatch.delenv("UAVSEC_DEBUG", raising=False)
+    monkeypatch.setattr(sys, "argv", ["uavsec", *args])
+    code = 0
+    try:
+        main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def cli_subprocess(*args: str, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
+    """``uavsec ARGS`` in a child process (text output captured, environment from :func:`cli_env`)."""
+    return subprocess.run([*UAVSEC, *args], capture_output=True, text=True, cwd=cwd, env=cli_env(), timeout=timeout)
+
+
+def flat_tensors(state: object) -> list[torch.Tensor]:
+    """Every tensor of a nested state, in a fixed order (dict keys sorted; numbers as 0-d tensors)."""
+    if isinstance(state, torch.Tensor):
+        return [state]
+    if isinstance(state, dict):
+        return [t for k in sorted(state, key=str) for t in flat_tensors(state[k])]
+    if isinstance(state, (list, tuple)):
+        return [t for v in state for t in flat_tensors(v)]
+    if isinstance(state, (int, float)):
+        return [torch.tensor(state)]
+    return []
