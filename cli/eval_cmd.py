@@ -23,7 +23,8 @@ def _headline(summary: dict) -> str:
               help="Plan CSV with columns slot,uav,speed,heading,power (one row per slot from 1 and UAV "
                    "D1..DM, J; speed m/s, heading rad, power W). See examples/tour_plan.csv.")
 @click.option("--bench", "bench", type=click.Choice(["sctpd", "ben1", "ben2", "all"]), default=None,
-              help="Evaluate a trained scheme (from runs/<scheme>/ or --run), or all three with a comparison table.")
+              help="Evaluate a trained scheme (from runs/<scheme>/ or --run), or all three with a comparison table "
+                   "that also lists the not-learned references: the scripted tours and runs/optimised.")
 @click.option("--run", "run_dir", type=click.Path(file_okay=False), default=None,
               help="Run directory of the trained policy (default runs/<scheme>/).")
 @click.option("--runs-dir", default="runs", show_default=True, help="Where --bench looks for runs.")
@@ -45,7 +46,7 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
     Examples:
       uavsec eval --plan examples/tour_plan.csv --out runs/tour
       uavsec eval --bench ben1            # runs/ben1/ -> runs/ben1/eval/
-      uavsec eval --bench all             # three schemes -> runs/bench.csv, runs/bench.md
+      uavsec eval --bench all             # three schemes + references (tours, runs/optimised) -> runs/bench.csv, .md
     """
     if (plan_path is None) == (bench is None):
         raise click.UsageError("give either --plan PLAN.csv or --bench SCHEME")
@@ -78,8 +79,11 @@ def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | N
     if bench == "all":
         if run_dir is not None:
             raise click.UsageError("--bench all reads runs/<scheme>/ under --runs-dir; --run is for one scheme")
-        out = evaluate_all(runs_dir, out_dir, force=True)
+        notes: list[str] = []
+        out = evaluate_all(runs_dir, out_dir, force=True, notes=notes)
         click.echo((out / "bench.md").read_text(), nl=False)
+        for note in notes:
+            click.echo(f"note: {note}", err=True)
         echo_path("table", out / "bench.csv")
         echo_path("table", out / "bench.md")
         return

@@ -110,3 +110,62 @@ def test_cli_writes_plan_report_and_evaluation(tmp_path, monkeypatch, capsys):
     assert rep["fst_mbit"] == pytest.approx(summary["fst_mbit"]) and rep["feasible"] and rep["all_home"]
     assert set(rep["references_fst_mbit"]) == {"tour_sctpd", "tour_ben2"}
     assert (out / "episode.mcap").exists() and (out / "plan.csv").exists() and (out / "config.toml").exists()
+
+
+def test_bench_lists_the_references_as_not_learned(tmp_path):
+    import shutil
+
+    from uavsec.bench import REFERENCES, reference_rows
+    from uavsec.plots.bench import REFERENCE_NAMES, bench_markdown, bench_table, reference_summaries
+
+    assert tuple(REFERENCES) == REFERENCE_NAMES
+    runs = tmp_path / "runs"
+    (runs / "sctpd").mkdir(parents=True)
+    for name in ("config.toml", "clusters.json"):
+        shutil.copy(f"figures/data/sctpd/{name}", runs / "sctpd" / name)
+    notes: list[str] = []
+    rows = reference_rows(runs, notes)  # flies the tour with J; no ben2 run, no optimised plan here
+    assert [r["scheme"] for r in rows] == ["tour"] and rows[0]["learned"] == 0
+    assert rows[0]["fst_mbit"] == pytest.approx(1059.07, abs=0.1)  # model.md sec. 13
+    assert len(notes) == 1 and "uavsec optimise --out" in notes[0]
+    table = bench_table({"sctpd": [json.loads(open("figures/data/sctpd/eval/summary.json").read())]},
+                        reference_summaries(runs))
+    assert list(table["learned"]) == [1, 0] and "Tour*" in bench_markdown(table)
+
+
+def test_committed_optimised_plan_passes_the_physics_checks_of_its_exported_tables(tmp_path):
+    """figures/data/optimised: the exported per-slot table obeys eqn:1, eqn:2 (C5-C7), C3, C8, C9,
+    eqn:4.15 and eqn:4.31, and plan.csv flown again gives the logged FST."""
+    from pathlib import Path
+
+    from uavsec.energy import PropulsionModel
+    from uavsec.export import episode_tables
+
+    run = Path("figures/data/optimised")
+    cfg = load_config(run / "config.toml")
+    s, prop = cfg.scenario, PropulsionModel.from_config(cfg.scenario)
+    uav = episode_tables(run / "episode.mcap")["uav_slots"]
+    pos = {a: g.sort_values("slot") for a, g in uav.groupby("uav")}
+    ends = {"D1": s.uav_end[0], "D2": s.uav_end[1], "J": s.jammer_end}
+    for a, g in pos.items():
+        if a == "E":
+            continue
+        xy, v, e = g[["x", "y"]].to_numpy(), g["speed"].to_numpy(), g["energy_j"].to_numpy()
+        flying = np.r_[True, e[:-1] > 0]
+        step = np.linalg.norm(np.diff(xy, axis=0), axis=1)[flying[1:]]
+        np.testing.assert_allclose(step, (0.5 * (v[:-1] + v[1:]) * s.slot_s)[flying[1:]], atol=1e-6)  # eqn:1
+        assert (np.abs(np.diff(v)[flying[1:]]) <= s.a_max * s.slot_s + 1e-9).all() and (v <= s.v_max).all()  # C6, C7
+        np.testing.assert_allclose(-np.diff(e)[flying[1:]], (prop.power(v[1:]) * s.slot_s)[flying[1:]], rtol=1e-9)
+        last = int(np.flatnonzero(e <= 0)[0])
+        assert np.hypot(*(xy[last] - ends[a])) <= s.arrival_radius, a  # eqn:4.31 at its last slot
+        p_max = s.jammer_max_power if a == "J" else s.uav_max_power
+        assert (g["power_w"].fillna(0) <= p_max + 1e-12).all() and not g["accel_violation"].any()
+    energy = uav.pivot(index="slot", columns="uav", values="energy_j")
+    for n, g in uav[uav["slot"] >= 1].groupby("slot"):
+        flying = [a for a in energy.columns if a == "E" or energy.loc[n - 1, a] > 0]  # acting in slot n
+        xy = g.set_index("uav").loc[flying, ["x", "y"]].to_numpy()
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(len(xy)) * 1e9
+        assert d.min() >= s.min_distance, n  # C3 (eqn:3), E included
+    assert not uav["distance_violation"].any()
+    summary = evaluate_plan(cfg, read_plan(run / "plan.csv", cfg), tmp_path / "replay")
+    assert summary["fst_mbit"] == pytest.approx(json.loads((run / "summary.json").read_text())["fst_mbit"], rel=1e-12)

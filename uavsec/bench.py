@@ -3,6 +3,11 @@
 A trained run is evaluated deterministically (no exploration noise) into
 ``RUN/eval/episode.mcap`` + ``summary.json``, the same files as a scripted-plan
 evaluation, so ``uavsec export`` and the figures read both.
+
+Beside the learned schemes the comparison carries reference rows that are not learned
+(column ``learned`` = 0): the nearest-user tour with J (``RUNS/tour``) and without J
+(``RUNS/tour_ben2``), flown here when missing, and the optimised plan of ``uavsec optimise
+--out RUNS/optimised`` when it has been made (minutes, so never run implicitly).
 """
 from __future__ import annotations
 
@@ -21,6 +26,8 @@ from .metrics import Policy
 from .runs import (RunFiles, default_run_dir, eval_is_current, load_policy, load_run_config,  # noqa: F401
                    load_run_scenario)
 
+# reference rows (not learned): folder under the runs folder -> scheme whose run config the tour flies
+REFERENCES = {"tour": "sctpd", "tour_ben2": "ben2", "optimised": None}
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
 
@@ -56,9 +63,9 @@ def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, sche
                            extra={"precision": cfg.train.precision})  # the precision the run was trained in
 
 
-def bench_row(scheme: str, summary: dict) -> dict:
+def bench_row(scheme: str, summary: dict, learned: bool = True) -> dict:
     """One comparison row: FST, secrecy throughput, fairness, and per UAV energy left, arrival, violations."""
-    row = {"scheme": scheme} | {k: summary[k] for k in BENCH_COLUMNS[1:]}
+    row = {"scheme": scheme, "learned": int(learned)} | {k: summary[k] for k in BENCH_COLUMNS[1:]}
     for name, u in summary["uavs"].items():
         row[f"energy_left_{name}"] = u["energy_left_j"]
         row[f"arrived_{name}"] = int(u["arrived"])
@@ -85,8 +92,40 @@ def bench_tables(rows: list[dict]) -> tuple[str, str]:
     return buf.getvalue(), "\n".join(md) + "\n"
 
 
-def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False) -> Path:
-    """Evaluate the three schemes' runs and write ``bench.csv`` and ``bench.md`` into ``out_dir``."""
+def fly_tour(runs_dir: str | Path, name: str) -> dict:
+    """Fly the nearest-user tour of the ``REFERENCES[name]`` run's configuration into RUNS/name."""
+    from .clustering import save_clustering
+    from .evaluate import evaluate_plan
+    from .plans import nearest_user_tour, write_plan_csv
+
+    run = default_run_dir(REFERENCES[name], runs_dir)
+    cfg = load_run_config(run)
+    scenario = load_run_scenario(run, cfg)
+    out = Path(runs_dir) / name
+    plan = write_plan_csv(nearest_user_tour(cfg, scenario), out / "tour_plan.csv")
+    save_clustering(scenario.clustering, out / "clusters.json")
+    return evaluate_plan(cfg, plan, out, clustering=scenario.clustering, force=True)
+
+
+def reference_rows(runs_dir: str | Path, notes: list[str] | None = None) -> list[dict]:
+    """The not-learned rows: tours (flown when missing and their run exists) and the optimised plan."""
+    runs_dir = Path(runs_dir)
+    for name, scheme in REFERENCES.items():
+        if scheme and not (runs_dir / name / "summary.json").exists() and \
+                (default_run_dir(scheme, runs_dir) / "config.toml").exists():
+            fly_tour(runs_dir, name)
+    found = {name: read_json(runs_dir / name / "summary.json") for name in REFERENCES
+             if (runs_dir / name / "summary.json").is_file()}
+    if "optimised" not in found and notes is not None:
+        notes.append(f"no optimised reference in {runs_dir / 'optimised'}: make it with "
+                     f"`uavsec optimise --out {runs_dir / 'optimised'}` (a few minutes)")
+    return [bench_row(name, summary, learned=False) for name, summary in found.items()]
+
+
+def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False,
+                 notes: list[str] | None = None) -> Path:
+    """Evaluate the three schemes' runs and write ``bench.csv`` and ``bench.md`` into ``out_dir``,
+    with the reference rows of :func:`reference_rows` below them (``notes`` collects what is missing)."""
     runs_dir = Path(runs_dir)
     rows = []
     for scheme in SCHEMES:
@@ -98,6 +137,7 @@ def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = Non
         else:
             summary = read_json(run / "eval" / "summary.json")
         rows.append(bench_row(scheme, summary))
+    rows += reference_rows(runs_dir, notes)
     out = Path(out_dir) if out_dir else runs_dir
     text_csv, text_md = bench_tables(rows)
     write_text_atomic(out / "bench.csv", text_csv)

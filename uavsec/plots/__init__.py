@@ -89,7 +89,8 @@ def _draw(n: str, runset: RunSet, out: Path, scheme: str, compared: list[str], w
         fn = training.fig5 if n == "fig5" else training.fig6
         return fn(runset.metrics([scheme])[scheme], base, window=window, **kw).paths
     if n == "bench":
-        return bench_mod.bench({s: [r.summary() for r in runset.require(s)] for s in compared}, out, **kw).paths
+        return bench_mod.bench({s: [r.summary() for r in runset.require(s)] for s in compared}, out, **kw,
+                               references=bench_mod.reference_summaries(runset.source)).paths
     if n == "sweep":
         return [p for dr in sweep_figures(sweep_frame(runset.trials or []), out, **kw) for p in dr.paths]
     layout, tables = run.episode()

@@ -2,6 +2,8 @@
 and Ben2 from each evaluation's ``summary.json``, as grouped bars and as CSV/Markdown tables.
 
 Several seeds of a scheme: the mean and the half-width of the 95% Student-t interval.
+Reference rows (``learned`` = 0: the scripted tours and the optimised plan of ``uavsec
+optimise``, see :data:`uavsec.bench.REFERENCES`) follow the learned schemes, hatched and grey.
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ..atomic import write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 from .style import (FORMATS, PAGE_IN, Drawn, finish, new_figure, order_schemes, panel_title, scheme_color,
                     scheme_label, style)
@@ -22,6 +24,27 @@ BENCH_METRICS = (("fst_mbit", "FST (Mbit)", "{:.1f}"),
                  ("avg_fairness", "Mean fairness index", "{:.3f}"))
 EXTRA = (("energy_left_j", "Energy left, mean over UAVs (J)", "{:.0f}"),
          ("arrived", "UAVs arrived (fraction)", "{:.2f}"))
+REFERENCE_NAMES = ("tour", "tour_ben2", "optimised")  # the folders of uavsec.bench.REFERENCES, in its order
+REFERENCE_LABELS = {"tour": "Tour*", "tour_ben2": "Tour w/o J*", "optimised": "Optimised*"}
+REFERENCE_COLORS = {"tour": "#bdbdbd", "tour_ben2": "#e0e0e0", "optimised": "#636363"}
+
+
+def reference_summaries(runs_dir: str | Path) -> dict[str, dict]:
+    """``summary.json`` of each not-learned reference found under ``runs_dir`` (``<dir>/tour``, ...)."""
+    found = {}
+    for name in REFERENCE_NAMES:
+        path = Path(runs_dir) / name / "summary.json"
+        if path.is_file():
+            found[name] = read_json(path)
+    return found
+
+
+def _label(scheme: str) -> str:
+    return REFERENCE_LABELS.get(scheme, scheme_label(scheme))
+
+
+def _color(scheme: str) -> str:
+    return REFERENCE_COLORS.get(scheme, scheme_color(scheme))
 
 
 def _values(summary: dict, source: str) -> dict[str, float]:
@@ -35,13 +58,16 @@ def _values(summary: dict, source: str) -> dict[str, float]:
     return out
 
 
-def bench_table(summaries: Mapping[str, Sequence[dict]]) -> pd.DataFrame:
-    """One row per scheme: n (seeds), then ``<metric>`` (mean) and ``<metric>_ci95`` (half-width,
-    NaN for one seed) for FST, total secrecy throughput, mean fairness, energy left, arrival."""
+def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str, dict] | None = None) -> pd.DataFrame:
+    """One row per scheme: learned (1; 0 for the ``references`` rows that follow), n (seeds), then
+    ``<metric>`` (mean) and ``<metric>_ci95`` (half-width, NaN for one seed) for FST, total secrecy
+    throughput, mean fairness, energy left, arrival."""
     rows = []
-    for s in order_schemes(list(summaries)):
-        vals = [_values(d, f"{s} summary #{i}") for i, d in enumerate(summaries[s])]
-        row: dict = {"scheme": s, "n": len(vals)}
+    groups = [(s, summaries[s], 1) for s in order_schemes(list(summaries))]
+    groups += [(name, [d], 0) for name, d in (references or {}).items()]
+    for s, summ, learned in groups:
+        vals = [_values(d, f"{s} summary #{i}") for i, d in enumerate(summ)]
+        row: dict = {"scheme": s, "learned": learned, "n": len(vals)}
         for key, _, _ in BENCH_METRICS + EXTRA:
             mean, half, _ = mean_ci(np.array([v[key] for v in vals]))
             row[key], row[f"{key}_ci95"] = float(mean[0]), float(half[0])
@@ -54,13 +80,15 @@ def bench_markdown(table: pd.DataFrame) -> str:
     heads = ["Scheme", "Seeds"] + [label for _, label, _ in BENCH_METRICS + EXTRA]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for _, r in table.iterrows():
-        cells = [scheme_label(r["scheme"]), str(int(r["n"]))]
+        cells = [_label(r["scheme"]), str(int(r["n"]))]
         for key, _, fmt in BENCH_METRICS + EXTRA:
             cell = fmt.format(r[key]) if np.isfinite(r[key]) else "-"
             if np.isfinite(r[f"{key}_ci95"]):
                 cell += " ± " + fmt.format(r[f"{key}_ci95"])
             cells.append(cell)
         lines.append("| " + " | ".join(cells) + " |")
+    if (table["learned"] == 0).any():
+        lines.append("\n\\* not learned: a reference plan (scripted tour, or `uavsec optimise` with full model knowledge).")
     return "\n".join(lines) + "\n"
 
 
@@ -74,11 +102,14 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
         fig, axes = new_figure(3, 3, PAGE_IN, 2.0)
         for i, (ax, (key, label, fmt)) in enumerate(zip(axes, BENCH_METRICS)):
             err = table[f"{key}_ci95"].to_numpy(float)
-            bars = ax.bar(x, table[key].to_numpy(float), 0.6, color=[scheme_color(s) for s in schemes],
+            bars = ax.bar(x, table[key].to_numpy(float), 0.6, color=[_color(s) for s in schemes],
+                          edgecolor=["k" if not lr else "none" for lr in table["learned"]], lw=0.4,
                           yerr=np.where(np.isfinite(err), err, 0.0) if np.isfinite(err).any() else None,
                           capsize=2, error_kw={"lw": 0.7})
+            for bar, lr in zip(bars, table["learned"]):
+                bar.set_hatch(None if lr else "////")
             ax.bar_label(bars, labels=[fmt.format(v) for v in table[key]], fontsize=5.5, padding=1)
-            ax.set_xticks(x, [scheme_label(s) for s in schemes])
+            ax.set_xticks(x, [_label(s) for s in schemes], rotation=30 if len(schemes) > 3 else 0)
             ax.set_ylabel(label)
             ax.margins(y=0.15)
             ax.grid(axis="x", visible=False)
@@ -87,14 +118,17 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
         if (n > 1).any():
             fig.suptitle(f"Evaluation, mean and 95% CI over n={int(n.min())}-{int(n.max())} seeds"
                          if n.min() != n.max() else f"Evaluation, mean and 95% CI (n={int(n[0])} seeds)", fontsize=7)
+        if (table["learned"] == 0).any():
+            fig.supxlabel("* not learned: reference plans (hatched)", fontsize=6)
         return finish(fig, out_base, formats)
 
 
 def bench(summaries: Mapping[str, Sequence[dict]], out_dir: str | Path, *,
-          formats: Sequence[str] = FORMATS) -> Drawn:
-    """``bench.<fmt>``, ``bench.csv`` and ``bench.md`` in ``out_dir``; the paths are in ``Drawn.paths``."""
+          formats: Sequence[str] = FORMATS, references: Mapping[str, dict] | None = None) -> Drawn:
+    """``bench.<fmt>``, ``bench.csv`` and ``bench.md`` in ``out_dir``; the paths are in ``Drawn.paths``.
+    ``references``: ``summary.json`` of not-learned plans (:func:`uavsec.bench.reference_summaries`)."""
     out_dir = Path(out_dir)
-    table = bench_table(summaries)
+    table = bench_table(summaries, references)
     drawn = bench_figure(table, out_dir / "bench", formats=formats)
     write_text_atomic(out_dir / "bench.csv", table.to_csv(index=False, float_format="%.6g"))
     write_text_atomic(out_dir / "bench.md", bench_markdown(table))
