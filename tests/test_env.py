@@ -47,31 +47,37 @@ def slots_until_empty(speeds, s):
     return n
 
 
-def reference_episode(cfg, scenario, lams):
-    """Fly tanh-space actions ``lams[n]`` (A, 3) through model.md's slot rules; one dict per slot."""
-    s, k = cfg.scenario, cfg.rewards
-    m, jam, fair = scenario.num_uavs, cfg.scheme != "ben2", cfg.scheme != "ben1"
-    a = m + int(jam)
-    users = [tuple(u) for u in scenario.users]
-    cl = [int(c) for c in scenario.clustering.cluster_of]
-    start = [tuple(p) for p in scenario.uav_start] + ([tuple(scenario.jammer_start)] if jam else [])
-    end = [tuple(p) for p in scenario.uav_end] + ([tuple(scenario.jammer_end)] if jam else [])
-    p_max = [s.uav_max_power] * m + ([s.jammer_max_power] if jam else [])
-    members = [[u for u in range(len(users)) if cl[u] == c] for c in range(m)]
-    c_max = max(len(x) for x in members)
+class ScalarReference:
+    """model.md's slot rules, one UAV and one user at a time with scalar ``math`` (the test oracle)."""
 
-    def prop(v):
-        return zeng_power(v, s)
+    def __init__(self, cfg, scenario):
+        s = self.s = cfg.scenario
+        self.k = cfg.rewards
+        self.m, self.jam, self.fair = scenario.num_uavs, cfg.scheme != "ben2", cfg.scheme != "ben1"
+        self.a = self.m + int(self.jam)
+        self.users = [tuple(u) for u in scenario.users]
+        self.cl = [int(c) for c in scenario.clustering.cluster_of]
+        jam = [tuple(scenario.jammer_start)] if self.jam else []
+        self.end = [tuple(p) for p in scenario.uav_end] + ([tuple(scenario.jammer_end)] if self.jam else [])
+        self.p_max = [s.uav_max_power] * self.m + ([s.jammer_max_power] if self.jam else [])
+        self.members = [[u for u in range(len(self.users)) if self.cl[u] == c] for c in range(self.m)]
+        self.c_max = max(len(x) for x in self.members)
+        lo, hi = 0.5, 60.0  # v_mr by golden section on P(v)/v (eqn:4.29)
+        for _ in range(200):
+            m1, m2 = lo + (hi - lo) * 0.382, lo + (hi - lo) * 0.618
+            lo, hi = (lo, m2) if self.prop(m1) / m1 < self.prop(m2) / m2 else (m1, hi)
+        self.e_per_m = self.prop((lo + hi) / 2) / ((lo + hi) / 2)
+        self.noise = 10 ** (s.noise_dbm_per_hz / 10) / 1000 * s.bandwidth_hz
+        self.pos = [list(p) for p in scenario.uav_start] + [list(p) for p in jam]
+        self.vel, self.energy, self.active = [0.0] * self.a, [s.e_max] * self.a, [True] * self.a
+        self.rcum, self.latch, self.jain = [0.0] * len(self.users), [False] * self.m, [0.0] * self.m
+        self.dist_prev = [math.dist(self.pos[i], self.end[i]) for i in range(self.a)]
 
-    # v_mr by a fine scan + golden section on P(v)/v (eqn:4.29)
-    lo, hi = 0.5, 60.0
-    for _ in range(200):
-        m1, m2 = lo + (hi - lo) * 0.382, lo + (hi - lo) * 0.618
-        lo, hi = (lo, m2) if prop(m1) / m1 < prop(m2) / m2 else (m1, hi)
-    v_mr = (lo + hi) / 2
-    e_per_m = prop(v_mr) / v_mr
+    def prop(self, v):
+        return zeng_power(v, self.s)
 
-    def g_a2g(q, u):  # eqn:4 - eqn:4.6, theta in degrees, f_c = 2 GHz
+    def g_a2g(self, q, u):  # eqn:4 - eqn:4.6, theta in degrees, f_c = 2 GHz
+        s = self.s
         d = max(math.sqrt((q[0] - u[0]) ** 2 + (q[1] - u[1]) ** 2 + s.altitude**2), 1.0)
         theta = math.asin(min(s.altitude / d, 1.0)) * 180 / math.pi
         p_los = 1 / (1 + s.eta_a * math.exp(-s.eta_b * (theta - s.eta_a)))
@@ -79,113 +85,136 @@ def reference_episode(cfg, scenario, lams):
                 + s.eta_los_db * p_los + s.eta_nlos_db * (1 - p_los))
         return 10 ** (-loss / 10)
 
-    def g_a2a(q, e):
-        d = max(math.dist(q, e), 1.0)
-        return 10 ** (s.beta0_db / 10) / d**2
+    def g_a2a(self, q, e):
+        return 10 ** (self.s.beta0_db / 10) / max(math.dist(q, e), 1.0) ** 2
 
-    noise = 10 ** (s.noise_dbm_per_hz / 10) / 1000 * s.bandwidth_hz
-    b = s.bandwidth_hz / 1e6
-    pos, vel = [list(p) for p in start], [0.0] * a
-    energy, active = [s.e_max] * a, [True] * a
-    rcum, latch, jain = [0.0] * len(users), [False] * m, [0.0] * m
-    dist_prev = [math.dist(pos[i], end[i]) for i in range(a)]
-    out = []
-    for n, lam in enumerate(lams, start=1):
-        if not any(active):
-            break
-        lam = [[min(max(x, -1.0), 1.0) for x in row] for row in lam]
-        acting = list(active)
+    def rate(self, signal, interference):
+        return self.s.bandwidth_hz / 1e6 * math.log2(1 + signal / (self.noise + interference))
+
+    def move(self, lam, acting):
+        """Kinematics and energy of every UAV (eqn:1, eqn:2, eqn:4.14, eqn:4.15)."""
+        s = self.s
         rec = {"pos": [], "speed": [], "power": [], "energy": [], "accel_violation": [], "prop": []}
-        for i in range(a):
+        for i in range(self.a):
+            p, viol = 0.0, False
             if acting[i]:
-                v_cmd = (lam[i][0] + 1) * s.v_max / 2
-                phi = lam[i][1] * math.pi
-                p = (lam[i][2] + 1) * p_max[i] / 2
-                want = (v_cmd - vel[i]) / s.slot_s
+                v_cmd, phi = (lam[i][0] + 1) * s.v_max / 2, lam[i][1] * math.pi
+                p = (lam[i][2] + 1) * self.p_max[i] / 2
+                want = (v_cmd - self.vel[i]) / s.slot_s
                 acc = min(max(want, s.a_min), s.a_max)
-                step = vel[i] * s.slot_s + 0.5 * acc * s.slot_s**2
-                pos[i] = [pos[i][0] + step * math.cos(phi), pos[i][1] + step * math.sin(phi)]
-                vel[i] = min(max(vel[i] + acc * s.slot_s, 0.0), s.v_max)
-                energy[i] -= prop(vel[i]) * s.slot_s
+                step = self.vel[i] * s.slot_s + 0.5 * acc * s.slot_s**2
+                self.pos[i] = [self.pos[i][0] + step * math.cos(phi), self.pos[i][1] + step * math.sin(phi)]
+                self.vel[i] = min(max(self.vel[i] + acc * s.slot_s, 0.0), s.v_max)
+                self.energy[i] -= self.prop(self.vel[i]) * s.slot_s
                 viol = not (s.a_min <= want <= s.a_max)
             else:
-                p, viol, vel[i] = 0.0, False, 0.0
-            rec["pos"].append(tuple(pos[i]))
-            rec["speed"].append(vel[i])
-            rec["power"].append(p)
-            rec["energy"].append(energy[i])
-            rec["accel_violation"].append(viol)
-            rec["prop"].append(prop(vel[i]))
-        pw = rec["power"]
+                self.vel[i] = 0.0
+            for key, value in (("pos", tuple(self.pos[i])), ("speed", self.vel[i]), ("power", p),
+                               ("energy", self.energy[i]), ("accel_violation", viol), ("prop", self.prop(self.vel[i]))):
+                rec[key].append(value)
+        return rec
+
+    def secrecy(self, pw, eve):
+        """Every user's secrecy rate from its cluster's D (eqn:4.9 - eqn:4.11)."""
+        m, pos = self.m, self.pos
+        p_j = pw[m] if self.jam else 0.0
+        r_e = []
+        for c in range(m):
+            interf = sum(pw[i] * self.g_a2a(pos[i], eve) for i in range(m) if i != c)
+            r_e.append(self.rate(pw[c] * self.g_a2a(pos[c], eve), interf + (p_j * self.g_a2a(pos[m], eve) if self.jam
+                                                                            else 0.0)))
+        sec = []
+        for u, c in enumerate(self.cl):
+            interf = sum(pw[i] * self.g_a2g(pos[i], self.users[u]) for i in range(m) if i != c)
+            interf += p_j * self.g_a2g(pos[m], self.users[u]) if self.jam else 0.0
+            sec.append(max(self.rate(pw[c] * self.g_a2g(pos[c], self.users[u]), interf) - r_e[c], 0.0))
+        return sec
+
+    def serve(self, sec, acting):
+        """Latch, factors, schedule, FST / ST, cumulative throughput and Jain index (eqn:4.17 - eqn:4.21)."""
+        s, m = self.s, self.m
+        self.latch = [self.latch[c] or self.jain[c] >= s.k_f for c in range(m)]
+        factor = [1.0 if self.latch[self.cl[u]] else 2 / (1 + math.exp((self.rcum[u] - s.r_max) * s.k_gp)) - 1
+                  for u in range(len(self.users))]
+        sched, fst, st = [], 0.0, 0.0
+        for c in range(m):
+            if not acting[c] or not self.members[c]:
+                sched.append(-1)
+                continue
+            key = (lambda u: factor[u] * sec[u]) if self.fair else (lambda u: sec[u])
+            best = max(self.members[c], key=lambda u: (key(u), -u))  # ties: lowest index
+            sched.append(best)
+            fst += factor[best] * sec[best] * s.slot_s
+            st += sec[best] * s.slot_s
+        for u in sched:
+            if u >= 0:
+                self.rcum[u] += sec[u] * s.slot_s
+        for c in range(m):
+            xs = [self.rcum[u] for u in self.members[c]]
+            sq = sum(x * x for x in xs)
+            self.jain[c] = sum(xs) ** 2 / (len(xs) * sq) if sq > 0 else 0.0
+        return sched, factor, fst, st
+
+    def judge(self, n, rec, eve, acting, throughput):
+        """Return threshold, finishing, arrival, separation and the reward of every UAV (eqn:4.27 - eqn:4.35)."""
+        s, k = self.s, self.k
+        nodes = rec["pos"] + [eve]
+        for i in range(self.a):
+            d = math.dist(self.pos[i], self.end[i])
+            fin = acting[i] and (self.energy[i] <= 0 or n >= s.max_slots)
+            ret = self.energy[i] <= self.e_per_m * d + s.e_0
+            near = any(j != i and (j == self.a or acting[j]) and math.dist(nodes[i], nodes[j]) < s.min_distance
+                       for j in range(self.a + 1)) and acting[i]
+            r = -k.kappa_ec * rec["prop"][i] * s.slot_s
+            if ret:
+                r += k.kappa_rd1 * (self.dist_prev[i] - d) + k.kappa_rd2 / (1 + k.kappa_rd3 * d)
+            if fin:
+                r += k.kappa_ar if d <= s.arrival_radius else k.kappa_nar
+            r += (k.kappa_nth if ret else k.kappa_th) * throughput
+            r += k.kappa_a * rec["accel_violation"][i] + k.kappa_l * near
+            for key, value in (("reward", r if acting[i] else 0.0), ("finished", fin),
+                               ("arrived", d <= s.arrival_radius), ("distance_violation", near)):
+                rec.setdefault(key, []).append(value)
+            self.dist_prev[i] = d
+            if fin:
+                self.active[i] = False
+
+    def observe(self, rec, eve):
+        s = self.s
+        flat = [x / s.area_size for q in rec["pos"] for x in q] + [eve[0] / s.area_size, eve[1] / s.area_size]
+        obs = []
+        for i in range(self.a):
+            rc = [self.rcum[u] / s.r_max for u in self.members[i]] if i < self.m else []
+            obs.append(flat + rc + [0.0] * (self.c_max - len(rc))
+                       + [self.dist_prev[i] / s.area_size, self.vel[i] / s.v_max, self.energy[i] / s.e_max])
+        return obs
+
+    def step(self, n, lam):
+        """Slot n with tanh-space actions ``lam`` (A, 3); one dict of what happened."""
+        s = self.s
+        lam = [[min(max(x, -1.0), 1.0) for x in row] for row in lam]
+        acting = list(self.active)
+        rec = self.move(lam, acting)
         (x0, y0), (x1, y1) = s.eve_start, s.eve_end
         length = math.hypot(x1 - x0, y1 - y0)
         f = min(s.eve_speed * n * s.slot_s / length, 1.0) if length else 0.0
         eve = (x0 + f * (x1 - x0), y0 + f * (y1 - y0))
-        p_j = pw[m] if jam else 0.0
-        r_e = []
-        for c in range(m):
-            interf = sum(pw[i] * g_a2a(pos[i], eve) for i in range(m) if i != c) + (p_j * g_a2a(pos[m], eve) if jam else 0)
-            r_e.append(b * math.log2(1 + pw[c] * g_a2a(pos[c], eve) / (noise + interf)))
-        sec = []
-        for u, c in enumerate(cl):
-            interf = sum(pw[i] * g_a2g(pos[i], users[u]) for i in range(m) if i != c)
-            interf += p_j * g_a2g(pos[m], users[u]) if jam else 0.0
-            r_u = b * math.log2(1 + pw[c] * g_a2g(pos[c], users[u]) / (noise + interf))
-            sec.append(max(r_u - r_e[c], 0.0))
-        latch = [latch[c] or jain[c] >= s.k_f for c in range(m)]
-        factor = [1.0 if latch[cl[u]] else 2 / (1 + math.exp((rcum[u] - s.r_max) * s.k_gp)) - 1
-                  for u in range(len(users))]
-        sched, fst, st = [], 0.0, 0.0
-        for c in range(m):
-            if not acting[c] or not members[c]:
-                sched.append(-1)
-                continue
-            key = (lambda u: factor[u] * sec[u]) if fair else (lambda u: sec[u])
-            best = max(members[c], key=lambda u: (key(u), -u))  # ties: lowest index
-            sched.append(best)
-            fst += factor[best] * sec[best] * s.slot_s
-            st += sec[best] * s.slot_s
-        user_factor = list(factor)
-        for u in sched:
-            if u >= 0:
-                rcum[u] += sec[u] * s.slot_s
-        for c in range(m):
-            xs = [rcum[u] for u in members[c]]
-            sq = sum(x * x for x in xs)
-            jain[c] = sum(xs) ** 2 / (len(xs) * sq) if sq > 0 else 0.0
-        nodes = rec["pos"] + [eve]
-        reward, finished, arrived = [], [], []
-        for i in range(a):
-            d = math.dist(pos[i], end[i])
-            fin = acting[i] and (energy[i] <= 0 or n >= s.max_slots)
-            ret = energy[i] <= e_per_m * d + s.e_0
-            near = any(j != i and (j == a or acting[j]) and math.dist(nodes[i], nodes[j]) < s.min_distance
-                       for j in range(a + 1)) and acting[i]
-            r = -k.kappa_ec * rec["prop"][i] * s.slot_s
-            if ret:
-                r += k.kappa_rd1 * (dist_prev[i] - d) + k.kappa_rd2 / (1 + k.kappa_rd3 * d)
-            if fin:
-                r += k.kappa_ar if d <= s.arrival_radius else k.kappa_nar
-            r += (k.kappa_nth if ret else k.kappa_th) * (fst if fair else st)
-            r += k.kappa_a * rec["accel_violation"][i] + k.kappa_l * near
-            reward.append(r if acting[i] else 0.0)
-            finished.append(fin)
-            arrived.append(d <= s.arrival_radius)
-            rec.setdefault("distance_violation", []).append(near)
-            dist_prev[i] = d
-            if fin:
-                active[i] = False
-        obs = []
-        flat = [x / s.area_size for q in rec["pos"] for x in q] + [eve[0] / s.area_size, eve[1] / s.area_size]
-        for i in range(a):
-            rc = [rcum[u] / s.r_max for u in members[i]] if i < m else []
-            obs.append(flat + rc + [0.0] * (c_max - len(rc))
-                       + [dist_prev[i] / s.area_size, vel[i] / s.v_max, energy[i] / s.e_max])
-        rec.update(eve_pos=eve, scheduled=sched, user_secrecy=sec, user_factor=user_factor, user_rcum=list(rcum),
-                   jain=list(jain), latch=list(latch), fst=fst, secrecy_throughput=st, reward=reward,
-                   finished=finished, arrived=arrived, obs=obs, acting=acting,
-                   user_scheduled=[u in sched for u in range(len(users))])
-        out.append(rec)
+        sec = self.secrecy(rec["power"], eve)
+        sched, factor, fst, st = self.serve(sec, acting)
+        self.judge(n, rec, eve, acting, fst if self.fair else st)
+        rec.update(eve_pos=eve, scheduled=sched, user_secrecy=sec, user_factor=factor, user_rcum=list(self.rcum),
+                   jain=list(self.jain), latch=list(self.latch), fst=fst, secrecy_throughput=st,
+                   obs=self.observe(rec, eve), acting=acting, user_scheduled=[u in sched for u in range(len(sec))])
+        return rec
+
+
+def reference_episode(cfg, scenario, lams):
+    """Fly tanh-space actions ``lams[n]`` (A, 3) through model.md's slot rules; one dict per slot."""
+    ref, out = ScalarReference(cfg, scenario), []
+    for n, lam in enumerate(lams, start=1):
+        if not any(ref.active):
+            break
+        out.append(ref.step(n, lam))
     return out
 
 

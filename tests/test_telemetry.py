@@ -263,9 +263,8 @@ def test_not_an_mcap_and_missing_topics(tmp_path):
     with open(other, "wb") as fh:
         w = Writer(fh)
         w.start()
-        sid = w.register_schema("x", "jsonschema", b"{}")
-        ch = w.register_channel("/other", "json", sid)
-        w.add_message(ch, log_time=0, publish_time=0, data=b"{}")
+        channel = w.register_channel("/other", "json", w.register_schema("x", "jsonschema", b"{}"))
+        w.add_message(channel, log_time=0, publish_time=0, data=b"{}")
         w.finish()
     with pytest.raises(InputFileError, match="no /uavsec/meta"):
         read_slots(other)

@@ -101,14 +101,8 @@ def fig3(metrics: Metrics, out_base: str | Path | None = None, *, window: int = 
     panels = (("avg_cum_reward", "Average cumulative reward.", "Average cumulative reward"),
               ("avg_cum_secrecy_mbit", "Average cumulative security throughput.", "Secrecy throughput (Mbit)"),
               ("avg_fairness", "Average fairness index.", "Fairness index"))
-    with style():
-        fig, axes = new_figure(3, 3, PAGE_IN, 2.1)
-        for i, (ax, (col, title, ylab)) in enumerate(zip(axes, panels)):
-            draw_schemes(ax, metrics, col, window)
-            panel_title(ax, i, title)
-            ax.set_ylabel(ylab)
-        _legend(axes[0], window)
-        return finish(fig, out_base, formats)
+    return _panels(panels, lambda ax, col: draw_schemes(ax, metrics, col, window), 2.1, out_base, window, formats,
+                   legend_on_all=False)
 
 
 def fig4(metrics: Metrics, out_base: str | Path | None = None, *, window: int = 20,
@@ -126,15 +120,23 @@ def fig4(metrics: Metrics, out_base: str | Path | None = None, *, window: int = 
         return finish(fig, out_base, formats)
 
 
-def _two_panel_agents(tables: Sequence[pd.DataFrame], specs, out_base, window, formats) -> Drawn:
+def _panels(specs, draw, height: float, out_base, window: int, formats, legend_on_all: bool) -> Drawn:
+    """One page-wide row of panels, one per ``(column, title, y label)`` of ``specs``, each drawn by
+    ``draw(ax, column)``; the legend on every panel, or on the first only."""
     with style():
-        fig, axes = new_figure(2, 2, PAGE_IN, 2.3)
-        for i, (ax, (prefix, title, ylab)) in enumerate(zip(axes, specs)):
-            draw_agents(ax, tables, prefix, window)
+        fig, axes = new_figure(len(specs), len(specs), PAGE_IN, height)
+        for i, (ax, (col, title, ylab)) in enumerate(zip(axes, specs)):
+            draw(ax, col)
             panel_title(ax, i, title)
             ax.set_ylabel(ylab)
-            _legend(ax, window)
+            if legend_on_all or i == 0:
+                _legend(ax, window)
         return finish(fig, out_base, formats)
+
+
+def _two_panel_agents(tables: Sequence[pd.DataFrame], specs, out_base, window, formats) -> Drawn:
+    return _panels(specs, lambda ax, prefix: draw_agents(ax, tables, prefix, window), 2.3, out_base, window, formats,
+                   legend_on_all=True)
 
 
 def fig5(tables: Sequence[pd.DataFrame], out_base: str | Path | None = None, *, window: int = 20,
