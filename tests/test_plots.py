@@ -377,6 +377,23 @@ def test_plot_all_from_real_evaluations(tmp_path):
     assert all(p.stat().st_size > 0 for p in paths)
 
 
+def test_plot_writes_beside_the_runs_by_default(tmp_path, monkeypatch):
+    """`uavsec plot` without --out draws into <runs-dir>/figures, never into the committed figures/."""
+    from click.testing import CliRunner
+
+    from uavsec.cli.main import cli
+    runs = tmp_path / "runs"
+    for s in ("sctpd", "ben1", "ben2"):
+        write_run(runs / s, s, episodes=2)
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(cli, ["plot", "fig3", "--runs-dir", "runs", "--format", "png"])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in (runs / "figures").iterdir()) == ["fig3.png"]
+    assert not (tmp_path / "figures").exists()
+    res = CliRunner().invoke(cli, ["plot", "fig3", "--runs-dir", "runs", "--format", "png", "--out", "figures"])
+    assert res.exit_code == 0 and (tmp_path / "figures" / "fig3.png").exists()
+
+
 def test_episode_map_is_the_logs_header(tmp_path):
     """Fig. 10's users, clusters and end points come from the evaluation's own log, not a rebuilt scenario."""
     run = write_run(tmp_path / "run", "ben2", episodes=2, m=3)
