@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..env import SecureUavEnv
+from ..env import SecureUavEnv, SlotRecord
 
 Snapshot = dict
 
@@ -62,7 +62,8 @@ class Tally:
         self.fst, self.violations = fst, violations
         self.miss_m = np.zeros(env.num_agents) if miss_m is None else miss_m.copy()
 
-    def add(self, rec) -> None:  # rec: SlotRecord
+    def add(self, rec: SlotRecord) -> None:
+        """Count slot ``rec``: R^ins (eqn:4.20), C3/C7 flags, and the miss distance of a UAV that finished."""
         self.fst += rec.fst
         self.violations += int(rec.accel_violation.sum()) + int(rec.distance_violation.sum())
         if rec.finished.any():

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..config import Config
 from ..env import SecureUavEnv
+from ..plans import nearest_neighbour_order
 from ..scenario import Scenario
 from .controller import J_SEGMENTS, Block, blocks_of, decode, fly_schedule
 from .rollout import Outcome, Tally, fly_commands, restore, snapshot
@@ -79,17 +80,6 @@ class Space:
     std: np.ndarray
 
 
-def _nn_order(start: np.ndarray, points: np.ndarray) -> list[int]:
-    """Greedy nearest-neighbour order over ``points`` from ``start``."""
-    left, order, here = list(range(points.shape[0])), [], start
-    while left:
-        nxt = min(left, key=lambda i: float(np.hypot(*(points[i] - here))))
-        order.append(nxt)
-        left.remove(nxt)
-        here = points[nxt]
-    return order
-
-
 def _eve_path_distance(env: SecureUavEnv, pts: np.ndarray) -> np.ndarray:
     """Distance of each point to E's straight line (model.md sec. 2)."""
     a, b = env.scenario.eve_start.astype(float), env.scenario.eve_end.astype(float)
@@ -102,7 +92,7 @@ def _d_space(env: SecureUavEnv, b: Block, v_keep: float) -> list[tuple[float, fl
     """(x0, lo, hi, std) per parameter of D_m: a tour in nearest-neighbour order, F1 far from E's line."""
     s, m = env.s, b.agent
     pts = env.users[list(b.members)] if b.members else np.zeros((0, 2))
-    order = _nn_order(env.start[m], pts)
+    order = nearest_neighbour_order(env.start[m], pts)
     rows: list[tuple[float, float, float, float]] = []
     for j in range(len(b.members)):
         k = float(order.index(j))
