@@ -6,7 +6,7 @@
 ``--outside``: the folder written by examples/outside_maddpg.py (curve.csv,
 eval_trajectory.csv, summary.json). ``--uavsec``: a run of ``uavsec train``
 (metrics.csv) evaluated with ``uavsec eval --bench sctpd --run RUN``
-(RUN/eval/episode.mcap). One figure: FST and average speed per training episode
+(RUN/eval/episode.mcap); repeatable, ``RUN=LABEL`` names it. One figure: FST and average speed per training episode
 for both learners, and each learner's evaluated (noise-free) trajectory on the
 default scenario. ``--csv`` writes both learning curves in one long table.
 """
@@ -56,49 +56,50 @@ def trajectory_panel(ax, traj: pd.DataFrame, scenario, title: str) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--outside", type=Path, required=True)
-    ap.add_argument("--uavsec", type=Path, required=True)
+    ap.add_argument("--uavsec", action="append", required=True, metavar="RUN[=LABEL]",
+                    help="an evaluated uavsec run (repeatable); LABEL names it in the figure")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--csv", type=Path)
-    ap.add_argument("--uavsec-label", default="uavsec MADDPG")
     args = ap.parse_args(argv)
 
     cfg = load_config(None, [])
     scenario = build_scenario(cfg)
-    out_curve = pd.read_csv(args.outside / "curve.csv")
     out_sum = json.loads((args.outside / "summary.json").read_text())
-    out_traj = pd.read_csv(args.outside / "eval_trajectory.csv").rename(columns={"agent": "uav"})
-    ours = pd.read_csv(args.uavsec / "metrics.csv")
-    ours_traj = episode_tables(args.uavsec / "eval" / "episode.mcap")["uav_slots"]
-    ours_traj = ours_traj[ours_traj["slot"] > 0]
-    ours_sum = json.loads((args.uavsec / "eval" / "summary.json").read_text())
+    learners = [("TorchRL MADDPG (outside)", pd.read_csv(args.outside / "curve.csv"),
+                 pd.read_csv(args.outside / "eval_trajectory.csv").rename(columns={"agent": "uav"}), out_sum["eval"])]
+    for item in args.uavsec:
+        run, _, label = item.partition("=")
+        run = Path(run)
+        traj = episode_tables(run / "eval" / "episode.mcap")["uav_slots"]
+        learners.append((label or "uavsec MADDPG", pd.read_csv(run / "metrics.csv"), traj[traj["slot"] > 0],
+                         json.loads((run / "eval" / "summary.json").read_text())))
 
-    fig, axes = plt.subplots(2, 2, figsize=(10, 8.5))
-    for key, ax, label in (("fst_mbit", axes[0, 0], "FST R^sum (Mbit)"), ("avg_speed", axes[0, 1], "average speed (m/s)")):
-        for df, name, c in ((out_curve, "TorchRL MADDPG (outside)", "tab:purple"),
-                            (ours, args.uavsec_label, "tab:cyan")):
-            ax.plot(df["episode"], df[key], color=c, alpha=0.3, lw=0.8)
-            ax.plot(df["episode"], rolling(df[key]), color=c, lw=1.8, label=f"{name} (5-ep. mean)")
+    cols = max(2, len(learners))
+    fig = plt.figure(figsize=(4.6 * cols, 8.8))
+    grid = fig.add_gridspec(2, 2 * cols)
+    top = [fig.add_subplot(grid[0, :cols]), fig.add_subplot(grid[0, cols:])]
+    colours = ["tab:purple", "tab:cyan", "tab:olive", "tab:brown"]
+    for key, ax, label in (("fst_mbit", top[0], "FST R^sum (Mbit)"), ("avg_speed", top[1], "average speed (m/s)")):
+        for (name, curve, _, _), c in zip(learners, colours):
+            ax.plot(curve["episode"], curve[key], color=c, alpha=0.3, lw=0.8)
+            ax.plot(curve["episode"], rolling(curve[key]), color=c, lw=1.8, label=f"{name} (5-ep. mean)")
         ax.set_xlabel("training episode")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    oe = out_sum["eval"]
-    trajectory_panel(axes[1, 0], out_traj, scenario,
-                     f"TorchRL MADDPG, {out_sum['episodes']} ep., eval: FST {oe['fst_mbit']:.0f} Mbit, "
-                     f"{oe['avg_speed']:.1f} m/s")
-    trajectory_panel(axes[1, 1], ours_traj, scenario,
-                     f"{args.uavsec_label}, {len(ours)} ep., eval: FST {ours_sum['fst_mbit']:.0f} Mbit, "
-                     f"{ours_sum['avg_speed']:.1f} m/s")
+    for j, (name, curve, traj, ev) in enumerate(learners):
+        ax = fig.add_subplot(grid[1, 2 * j: 2 * j + 2])
+        trajectory_panel(ax, traj, scenario, f"{name}, {len(curve)} ep.\neval: FST {ev['fst_mbit']:.0f} Mbit, "
+                                             f"{ev['avg_speed']:.1f} m/s, {ev['slots']} slots")
     fig.suptitle("Outside MADDPG (TorchRL) vs uavsec's learner on the default scenario (seed 0)", fontsize=11)
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=110)
+    fig.savefig(args.out, dpi=100)
     print(f"wrote {args.out}")
     if args.csv:
-        a = out_curve[list(CURVE_KEYS)].assign(learner="torchrl")
-        b = ours[list(CURVE_KEYS)].assign(learner="uavsec")
+        tables = [curve[list(CURVE_KEYS)].assign(learner=name) for name, curve, _, _ in learners]
         args.csv.parent.mkdir(parents=True, exist_ok=True)
-        pd.concat([a, b])[["learner", *CURVE_KEYS]].to_csv(args.csv, index=False, float_format="%.4f")
+        pd.concat(tables)[["learner", *CURVE_KEYS]].to_csv(args.csv, index=False, float_format="%.4f")
         print(f"wrote {args.csv}")
     return 0
 
