@@ -19,7 +19,7 @@ one batch; one update per environment step. See docs/outside_maddpg.md for the
 differences that remain.
 
     pip install -e '.[torchrl]'
-    OMP_NUM_THREADS=1 python examples/outside_maddpg.py --episodes 60 --out /tmp/outside_maddpg
+    OMP_NUM_THREADS=1 python examples/outside_maddpg.py --episodes 40 --out /tmp/outside_maddpg
 
 Writes OUT/curve.csv (one row per training episode, uavsec's metric columns),
 OUT/eval_trajectory.csv (the noise-free policy's episode: slot, agent, x, y,
@@ -150,7 +150,7 @@ def curve_row(core, agents, episode: int, records: list, losses: list, t0: float
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--episodes", type=int, default=60)
+    ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True)
