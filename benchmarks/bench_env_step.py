@@ -115,9 +115,6 @@ def main() -> None:
     pz = UavSecParallelEnv(cfg, env.scenario)
     lams = np.random.default_rng(0).uniform(-1, 1, (args.env_slots, env.num_agents, 3))
     alone = [(time_env(env, lams), time_pz(pz, lams.astype(np.float32))) for _ in range(args.repeats)]
-    if getattr(cfg.train, "precision", None) == "auto":  # what train() does before make_learner, where it exists
-        from uavsec.learner import resolve_precision
-        cfg.train.precision = resolve_precision(cfg.train.precision, cfg.train.device)[0]
     torch.manual_seed(cfg.seed)
     agent, buffer = make_learner(cfg, env)
     scale = cfg.rewards.reward_scale

@@ -6,7 +6,7 @@ from typing import Any, Callable
 import click
 from click.core import ParameterSource
 
-from uavsec.config import SCHEMES, Config, load_config, parse_set, read_toml
+from uavsec.config import SCHEMES, Config, load_config, parse_set, read_toml, with_overrides
 from uavsec.errors import UavsecError
 
 
@@ -44,9 +44,7 @@ def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed:
     """
     given = _given_top_level(config_path, overrides) if any(_defaulted(k) for k in fixed) else set()
     fixed = {k: v for k, v in fixed.items() if v is not None and not (_defaulted(k) and k in given)}
-    extra = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in fixed.items()]
-    extra = [e.replace("'", '"') for e in extra]
-    return load_config(config_path, list(overrides) + extra)
+    return with_overrides(load_config(config_path, list(overrides)), fixed)  # values passed as values
 
 
 PRECISION_HELP = ("Matrix products in fp32, bf16 (bfloat16 autocast; float32 weights, losses, Adam and buffer) "

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from uavsec.config import to_toml
+from uavsec.config import SCHEMES, to_toml
 
 from .common import config_options, resolve_config
 
@@ -15,7 +15,7 @@ def command() -> None:
 
 @command.command("show")
 @config_options
-@click.option("--scheme", type=click.Choice(["sctpd", "ben1", "ben2"]), default=None, help="Scheme to resolve for.")
+@click.option("--scheme", type=click.Choice(SCHEMES), default=None, help="Scheme to resolve for.")
 def show(config_path: str | None, overrides: tuple[str, ...], scheme: str | None) -> None:
     """Print the resolved configuration as TOML with unit and provenance comments.
 

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import click
 
+from uavsec.config import SCHEMES
 from uavsec.clustering import save_clustering
 
 from .common import config_options, echo_path, resolve_config
@@ -22,7 +23,7 @@ def _headline(summary: dict) -> str:
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False), default=None,
               help="Plan CSV with columns slot,uav,speed,heading,power (one row per slot from 1 and UAV "
                    "D1..DM, J; speed m/s, heading rad, power W). See examples/tour_plan.csv.")
-@click.option("--bench", "bench", type=click.Choice(["sctpd", "ben1", "ben2", "all"]), default=None,
+@click.option("--bench", "bench", type=click.Choice([*SCHEMES, "all"]), default=None,
               help="Evaluate a trained scheme (from runs/<scheme>/ or --run), or all three with a comparison table "
                    "that also lists the not-learned references: the scripted tours and runs/optimised.")
 @click.option("--run", "run_dir", type=click.Path(file_okay=False), default=None,

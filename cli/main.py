@@ -27,6 +27,7 @@ COMMANDS = {
     "sweep": "sweep_cmd",
     "claims": "claims_cmd",
     "optimise": "optimise_cmd",
+    "ablation": "ablation_cmd",
 }
 # one-line help shown by `uavsec --help` without importing torch and friends
 SUMMARIES = {
@@ -40,6 +41,7 @@ SUMMARIES = {
     "sweep": "Many seeds / scenario grids on a local pool or Ray.",
     "claims": "Recompute the paper's eight Section IV claims from saved runs.",
     "optimise": "Optimised open-loop reference plan (full model knowledge) -> plan.csv.",
+    "ablation": "Compare learner ablations (one sweep folder per row): FST, arrival, saturation.",
 }
 
 

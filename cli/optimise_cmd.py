@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import click
 
+from uavsec.config import SCHEMES
+
 from .common import config_options, echo_path, resolve_config
 
 
 @click.command("optimise")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Folder for plan.csv, optimise.json and the evaluation of the plan (episode.mcap, summary.json).")
-@click.option("--scheme", type=click.Choice(["sctpd", "ben1", "ben2"]), default=None,
+@click.option("--scheme", type=click.Choice(SCHEMES), default=None,
               help="Scheme whose scenario and scheduling the plan is for (default: the config's, sctpd).")
 @click.option("--seed", type=int, default=None, help="Seed of the clustering and of the search (default: the config's, 0).")
 @click.option("--budget", type=click.Choice(["quick", "default", "long"]), default="default", show_default=True,

@@ -10,7 +10,7 @@ from .common import config_options, echo_path, resolve_config
 
 @click.command("reproduce")
 @click.option("--profile", type=click.Choice(list(PROFILES)), default="quick", show_default=True,
-              help=f"quick = {PROFILES['quick']['episodes']} episodes per scheme (minutes); "
+              help=f"quick = {PROFILES['quick']['train']['episodes']} episodes per scheme (minutes); "
                    "paper = 1000 episodes per scheme (hours).")
 @config_options
 @click.option("--runs-dir", default="runs", show_default=True, help="Where the three runs go (runs/<scheme>/).")

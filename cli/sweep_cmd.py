@@ -20,8 +20,8 @@ from .common import config_options, echo_path, precision_option
               help="Scan one config field, e.g. --grid scenario.jammer_max_power=0.1,0.3,0.5 (repeatable: "
                    "the cartesian product; values read as TOML).")
 @click.option("--profile", type=click.Choice(list(PROFILES)), default=None,
-              help=f"quick = {PROFILES['quick']['episodes']} episodes per trial, paper = "
-                   f"{PROFILES['paper']['episodes']}. Default: the config's train.episodes.")
+              help=f"quick = {PROFILES['quick']['train']['episodes']} episodes per trial, paper = "
+                   f"{PROFILES['paper']['train']['episodes']}. Default: the config's train.episodes.")
 @click.option("--episodes", type=int, default=None, help="Training episodes per trial (overrides the profile).")
 @config_options
 @click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True,

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import click
 
-from uavsec.config import parse_set
+from uavsec.config import SCHEMES, parse_set, with_overrides
 from uavsec.train import PROFILES, RunFiles, apply_profile, default_run_dir, load_run_config, train
 
 from .common import config_options, echo_path, precision_option, resolve_config
 
-SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
+SCHEME = click.Choice(SCHEMES)
 
 
 @click.command("train")
@@ -19,7 +19,7 @@ SCHEME = click.Choice(["sctpd", "ben1", "ben2"])
 @click.option("--seed", type=int, default=None,
               help="Seed of clustering, networks, noise and replay (default: the config's seed, 0).")
 @click.option("--profile", type=click.Choice(list(PROFILES)), default=None,
-              help=f"quick = {PROFILES['quick']['episodes']} episodes (minutes), paper = 1000 episodes (hours). "
+              help=f"quick = {PROFILES['quick']['train']['episodes']} episodes (minutes), paper = 1000 episodes (hours). "
                    "Default: the config's train.episodes (1000).")
 @config_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
@@ -45,21 +45,15 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     `uavsec train --resume --out RUN` continues to the same result as an
     uninterrupted run (give --episodes N to extend it instead).
     """
-    extra = [f"train.device=\"{device}\""] if device else []
-    extra += [f"train.threads={threads}"] if threads is not None else []
-    extra += [f'train.precision="{precision}"'] if precision else []
+    options = {"device": device, "threads": threads, "precision": precision}
     if resume and out_dir and RunFiles(out_dir).config.is_file():  # what the command does not say: the run's
         stored = load_run_config(out_dir)
         scheme = scheme or stored.scheme
         if episodes is None and profile is None and ["train", "episodes"] not in [parse_set(o)[0] for o in overrides]:
             episodes = stored.train.episodes
-    cfg = resolve_config(config_path, overrides + tuple(extra), scheme=scheme, seed=seed)
-    apply_profile(cfg, profile)
-    if episodes is not None:
-        cfg.train.episodes = episodes
-        from uavsec.config import validate
-
-        validate(cfg)
+    cfg = apply_profile(resolve_config(config_path, overrides, scheme=scheme, seed=seed), profile)
+    given = {k: v for k, v in (options | {"episodes": episodes}).items() if v is not None}
+    cfg = with_overrides(cfg, {"train": given})
     run = train(cfg, out_dir or default_run_dir(cfg.scheme), resume=resume, force=force, progress=not quiet,
                 notify=lambda message: click.echo(message, err=True))
     echo_path("run", run)

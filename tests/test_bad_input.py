@@ -23,10 +23,10 @@ from conftest import cli_in_process as run_cli
 from mcap.writer import Writer
 
 from uavsec.config import load_config
-from uavsec.train import train
+from uavsec.train import CHECKPOINT_VERSION, train
 
 EXE = Path(sys.executable).with_name("uavsec")
-TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.hidden=[32, 32]",
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32", "train.hidden=[32, 32]",
         "train.checkpoint_every=2", "train.threads=1"]
 TINY_SET = [a for s in TINY for a in ("--set", s)]
 
@@ -220,13 +220,13 @@ CASES: dict[str, Case] = {
     "run_other_version_resume": Case(RESUME, ["config.toml", "train.warmup", "unknown key"],
                                      _then(_copy_run(), lambda r: replace_in(r / "config.toml", "[train]\n",
                                                                              "[train]\nwarmup = 100\n"))),
-    "run_checkpoint_version": Case(RESUME, ["checkpoint.pt", "version 99", "reads 1"], _then(_copy_run(), _ckpt_version)),
+    "run_checkpoint_version": Case(RESUME, ["checkpoint.pt", "version 99", f"reads {CHECKPOINT_VERSION}"], _then(_copy_run(), _ckpt_version)),
     "run_other_scheme_eval": Case(["eval", "--bench", "ben1", "--run", "{T}/run"], ["run", "sctpd run", "ben1"],
                                   _copy_run()),
     "run_other_scheme_resume": Case(RESUME + ["--scheme", "ben2"], ["run", "sctpd run", "--scheme sctpd"], _copy_run()),
     "run_half_written_eval": Case(BENCH, ["policy.pt", "missing", "--resume"],
                                   _then(_copy_run(), lambda r: (r / "policy.pt").unlink())),
-    "run_half_written_resume": Case(RESUME, ["checkpoint.pt"],
+    "run_half_written_resume": Case(RESUME, ["checkpoint.pt", "missing", "cannot be continued", "--force"],
                                     _then(_copy_run(), lambda r: (r / "checkpoint.pt").unlink())),
     "run_missing_clusters": Case(BENCH, ["clusters.json", "not found"],
                                  _then(_copy_run(), lambda r: (r / "clusters.json").unlink())),

@@ -16,10 +16,10 @@ def test_paper_defaults() -> None:
     s, t, k = c.scenario, c.train, c.rewards
     assert (s.num_uavs, s.num_users, s.altitude, s.v_max, s.e_max) == (2, 10, 70.0, 20.0, 13000.0)
     assert (s.uav_max_power, s.jammer_max_power, s.min_distance, s.k_f, s.r_max) == (1.0, 0.3, 50.0, 0.95, 150.0)
-    assert s.uav_start == [[200.0, 0.0], [300.0, 0.0]] and s.jammer_start == [250.0, 250.0]
-    assert s.eve_start == [0.0, 300.0] and s.eve_end == [510.0, 300.0]
+    assert s.uav_start == ((200.0, 0.0), (300.0, 0.0)) and s.jammer_start == (250.0, 250.0)
+    assert s.eve_start == (0.0, 300.0) and s.eve_end == (510.0, 300.0)
     assert (t.lr_actor, t.gamma, t.buffer_size, t.batch_size, t.noise_sigma) == (1e-3, 0.9, 40000, 512, 0.1)
-    assert t.hidden == [256, 128, 64] and t.expand_dims == [2, 2, 2]
+    assert t.hidden == (256, 128, 64) and t.expand_dims == (2, 2, 2)
     assert (k.kappa_th, k.kappa_nth, k.kappa_a, k.kappa_l) == (25.0, 1.0, -5.0, -10.0)
 
 

@@ -3,6 +3,7 @@ buffer, checkpoints, safe loading, determinism and a small learning problem."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import pickle
 from pathlib import Path
 
@@ -31,11 +32,8 @@ def _one_thread():
 
 
 def small_cfg(**kw) -> TrainConfig:
-    t = TrainConfig()
-    t.hidden, t.batch_size, t.buffer_size, t.learning_starts, t.precision = [32, 16], 64, 1000, 0, "fp32"
-    for k, v in kw.items():
-        setattr(t, k, v)
-    return t
+    base = {"hidden": (32, 16), "batch_size": 64, "buffer_size": 1000, "learning_starts": 0, "precision": "fp32"}
+    return dataclasses.replace(TrainConfig(), **(base | kw))
 
 
 def fill(buf: ReplayBuffer, n: int, seed: int = 0) -> None:

@@ -372,7 +372,7 @@ def test_plot_all_from_real_evaluations(tmp_path):
     out = tmp_path / "figs"
     paths = plot_all(runs, out, formats=("png",), window=2)
     names = sorted(p.name for p in paths)
-    expected = [f"fig{i}.png" for i in range(3, 11)] + ["bench.csv", "bench.md", "bench.png"]
+    expected = [f"fig{i}.png" for i in range(3, 11)] + ["saturation.png", "bench.csv", "bench.md", "bench.png"]
     assert names == sorted(expected)
     assert all(p.stat().st_size > 0 for p in paths)
 

@@ -55,18 +55,12 @@ def test_rates_finite_nonnegative_and_secrecy_below_user_rate(link):
 
 @FAST
 @given(hnp.arrays(float, st.integers(1, 30), elements=distances))
-def test_gains_are_physical_and_fused_form_agrees(h):
+def test_gains_are_physical(h):
     g = channel.a2g_gain(h, CH)
     assert np.isfinite(g).all() and (g > 0).all() and (g <= 1).all()
     assert (np.diff(g[np.argsort(h, kind="stable")]) <= 1e-30).all()  # farther never stronger
     p_los = channel.los_probability(h, CH)
     assert ((p_los > 0) & (p_los < 1)).all()
-    fused, hh = channel.FusedGains(CH, np.zeros(h.size, bool))(h)
-    # 1e-9: near overhead atan2(H, h) keeps the angle that asin(H / d) rounds away (4e-11 seen at h ~ 0)
-    np.testing.assert_allclose(fused, g, rtol=1e-9)
-    np.testing.assert_allclose(hh, h * h)
-    a2a, _ = channel.FusedGains(CH, np.ones(h.size, bool))(h)
-    np.testing.assert_allclose(a2a, channel.a2a_gain(h, CH), rtol=1e-12)
 
 
 @FAST

@@ -41,6 +41,8 @@ from typing import Iterator, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from .config import SCHEMES
+
 LAST_FRACTION = 0.1
 WELL_ABOVE = 0.1
 SPEED_RANGE = (9.0, 13.0)
@@ -140,10 +142,10 @@ def _order_claim(cid: int, metrics: Metrics, column: str, order: Sequence[str], 
 
 
 def claim_fairness(metrics: Metrics) -> Claim:
-    lack = [s for s in ("sctpd", "ben1", "ben2") if not metrics.get(s)]
+    lack = [s for s in SCHEMES if not metrics.get(s)]
     if lack:
         return _missing(2, lack)
-    v = {s: last_mean(metrics[s], "avg_fairness") for s in ("sctpd", "ben1", "ben2")}
+    v = {s: last_mean(metrics[s], "avg_fairness") for s in SCHEMES}
     held = v["sctpd"] - v["ben1"] >= WELL_ABOVE - EPS and v["ben2"] - v["ben1"] >= WELL_ABOVE - EPS
     ev = (f"last 10%: SCTPD {v['sctpd']:.3f}, Ben2 {v['ben2']:.3f}, Ben1 {v['ben1']:.3f}; margins "
           f"{v['sctpd'] - v['ben1']:+.3f}, {v['ben2'] - v['ben1']:+.3f} (needed >= {WELL_ABOVE})")

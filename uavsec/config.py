@@ -3,55 +3,63 @@
 Every field carries its unit, its provenance (``paper`` = Table II / Section IV,
 ``assumption`` = fixed by ``shared/spec/model.md`` or by uavsec) and a one-line
 description. Configurations are data: TOML in (``tomllib``), TOML out
-(:func:`to_toml`), never code.
+(:func:`to_toml`, ``tomli-w``), never code.
+
+A configuration is resolved once (defaults, file, profile, ``--set``) and is then
+immutable: every dataclass is frozen and every list is a tuple. A changed copy is
+made with :func:`with_overrides`, which validates it again.
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import difflib
 import math
+import re
 import tomllib
 import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from .errors import ConfigError
 
 SCHEMES = ("sctpd", "ben1", "ben2")
+PRECISIONS = ("auto", "fp32", "bf16")
+
+Point = tuple[float, float]          # [x, y] in TOML
+Points = tuple[Point, ...]           # [[x, y], ...]
+Sizes = tuple[int, ...]              # [256, 128, 64]
 
 
 def F(default: Any, unit: str, prov: str, doc: str) -> Any:
-    """A configuration field with unit, provenance and description."""
-    meta = {"unit": unit, "prov": prov, "doc": doc}
-    if isinstance(default, list):
-        return field(default_factory=lambda d=default: copy.deepcopy(d), metadata=meta)
-    return field(default=default, metadata=meta)
+    """A configuration field with unit, provenance and description (defaults are immutable)."""
+    return field(default=default, metadata={"unit": unit, "prov": prov, "doc": doc})
 
 
-PAPER_USERS = [
-    [60.0, 120.0], [100.0, 420.0], [150.0, 230.0], [40.0, 320.0], [190.0, 70.0],
-    [300.0, 110.0], [360.0, 420.0], [430.0, 260.0], [460.0, 70.0], [290.0, 200.0],
-]
+PAPER_USERS: Points = (
+    (60.0, 120.0), (100.0, 420.0), (150.0, 230.0), (40.0, 320.0), (190.0, 70.0),
+    (300.0, 110.0), (360.0, 420.0), (430.0, 260.0), (460.0, 70.0), (290.0, 200.0),
+)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ScenarioConfig:
     """Geometry, radio and energy parameters of the system model (Section II)."""
 
     num_uavs: int = F(2, "-", "paper", "M, number of communication UAVs D1..DM")
     num_users: int = F(10, "-", "paper", "K, number of ground users")
     user_layout: str = F("explicit", "-", "assumption", "'explicit' (user_positions) or 'random' (seeded uniform in the area)")
-    user_positions: list = F(PAPER_USERS, "m", "assumption", "U1..UK horizontal positions (model.md sec. 2)")
+    user_positions: Points = F(PAPER_USERS, "m", "assumption", "U1..UK horizontal positions (model.md sec. 2)")
     layout_seed: int = F(0, "-", "assumption", "seed of the random user layout")
     uav_layout: str = F("explicit", "-", "assumption", "'explicit' (uav_start/uav_end) or 'line' (evenly spaced on y=0, start = end)")
-    uav_start: list = F([[200.0, 0.0], [300.0, 0.0]], "m", "paper", "q_Dm^I, start of D1..DM")
-    uav_end: list = F([[200.0, 0.0], [300.0, 0.0]], "m", "paper", "q_Dm^F, end of D1..DM")
-    jammer_start: list = F([250.0, 250.0], "m", "paper", "q_J^I")
-    jammer_end: list = F([250.0, 250.0], "m", "paper", "q_J^F")
-    eve_start: list = F([0.0, 300.0], "m", "paper", "q_E^I, start of the eavesdropper's straight line")
-    eve_end: list = F([510.0, 300.0], "m", "paper", "q_E^F, end of the eavesdropper's straight line")
+    uav_start: Points = F(((200.0, 0.0), (300.0, 0.0)), "m", "paper", "q_Dm^I, start of D1..DM")
+    uav_end: Points = F(((200.0, 0.0), (300.0, 0.0)), "m", "paper", "q_Dm^F, end of D1..DM")
+    jammer_start: Point = F((250.0, 250.0), "m", "paper", "q_J^I")
+    jammer_end: Point = F((250.0, 250.0), "m", "paper", "q_J^F")
+    eve_start: Point = F((0.0, 300.0), "m", "paper", "q_E^I, start of the eavesdropper's straight line")
+    eve_end: Point = F((510.0, 300.0), "m", "paper", "q_E^F, end of the eavesdropper's straight line")
     eve_speed: float = F(5.0, "m/s", "assumption", "v_E, eavesdropper speed (model.md sec. 2)")
     area_size: float = F(510.0, "m", "assumption", "side of the square area; normalises positions and bounds random layouts")
     altitude: float = F(70.0, "m", "paper", "H, common UAV altitude")
@@ -87,7 +95,7 @@ class ScenarioConfig:
     rotor_area: float = F(0.503, "m^2", "paper", "A, rotor disc area (Zeng 2019)")
 
 
-@dataclass
+@dataclass(frozen=True)
 class RewardConfig:
     """The kappa constants of eqn:4.27 - eqn:4.35."""
 
@@ -104,13 +112,13 @@ class RewardConfig:
     reward_scale: float = F(0.01, "-", "assumption", "global scale of every reward seen by the learner (metrics are unscaled)")
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainConfig:
     """MADDPG hyper-parameters (Section IV, model.md sec. 10)."""
 
     episodes: int = F(1000, "episode", "paper", "M_ep, training episodes (paper profile)")
-    hidden: list = F([256, 128, 64], "-", "paper", "hidden layers of actors and critics")
-    expand_dims: list = F([2, 2, 2], "-", "paper", "N_d, N_v, N_e of the dimension expansion")
+    hidden: Sizes = F((256, 128, 64), "-", "paper", "hidden layers of actors and critics")
+    expand_dims: Sizes = F((2, 2, 2), "-", "paper", "N_d, N_v, N_e of the dimension expansion")
     lr_actor: float = F(1e-3, "-", "paper", "Adam learning rate of the actors")
     lr_critic: float = F(1e-3, "-", "paper", "Adam learning rate of the critics")
     gamma: float = F(0.9, "-", "paper", "discount factor")
@@ -131,7 +139,7 @@ class TrainConfig:
     device: str = F("cpu", "-", "assumption", "'cpu' or 'cuda'")
 
 
-@dataclass
+@dataclass(frozen=True)
 class Config:
     """Resolved configuration of one run."""
 
@@ -160,8 +168,10 @@ def _suggest(name: str, options: list[str]) -> str:
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
-def _coerce(where: str, typ: Any, value: Any, current: Any) -> Any:
-    """Check and convert one value to the field's type; ``current`` shapes lists."""
+def _coerce(where: str, typ: Any, value: Any) -> Any:
+    """Check and convert one TOML value to the field's type (tuples from TOML arrays)."""
+    if typing.get_origin(typ) is tuple:
+        return _coerce_tuple(where, typing.get_args(typ), value)
     if typ is bool:
         if isinstance(value, bool):
             return value
@@ -182,31 +192,23 @@ def _coerce(where: str, typ: Any, value: Any, current: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
-    if typ is list:
-        if not isinstance(value, list):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
-        return _coerce_list(where, value, current)
     raise ConfigError(f"{where}: unsupported type")  # pragma: no cover
 
 
-def _coerce_list(where: str, value: list, current: list) -> list:
-    """Lists take the shape of the default: numbers, or lists of number pairs."""
-    nested = bool(current) and isinstance(current[0], list)
-    ints = bool(current) and all(isinstance(x, int) for x in current) and not nested
-    out = []
-    for i, item in enumerate(value):
-        if nested or isinstance(item, list):
-            if not isinstance(item, list) or len(item) != 2:
-                raise ConfigError(f"{where}[{i}]: expected an [x, y] pair, got {item!r}")
-            out.append([_coerce(f"{where}[{i}]", float, v, None) for v in item])
-        else:
-            out.append(_coerce(f"{where}[{i}]", int if ints else float, item, None))
-    return out
+def _coerce_tuple(where: str, args: tuple, value: Any) -> tuple:
+    """``tuple[T, ...]`` (any length) or ``tuple[float, float]`` (an [x, y] pair)."""
+    pair = args == (float, float)
+    if not isinstance(value, (list, tuple)) or (pair and len(value) != 2):
+        raise ConfigError(f"{where}: expected {'an [x, y] pair' if pair else 'a list'}, got {value!r}")
+    item_types = args if pair else (args[0],) * len(value)
+    return tuple(_coerce(f"{where}[{i}]", t, v) for i, (t, v) in enumerate(zip(item_types, value)))
 
 
-def _apply_section(obj: Any, data: dict, prefix: str) -> None:
+def _apply_section(obj: Any, data: dict, prefix: str) -> Any:
+    """A copy of the (frozen) section ``obj`` with the TOML table ``data`` applied, every key checked."""
     hints = typing.get_type_hints(type(obj))
     names = [f.name for f in fields(obj)]
+    changes: dict[str, Any] = {}
     for key, value in data.items():
         where = f"{prefix}{key}"
         if key not in names:
@@ -215,9 +217,10 @@ def _apply_section(obj: Any, data: dict, prefix: str) -> None:
         if dataclasses.is_dataclass(typ):
             if not isinstance(value, dict):
                 raise ConfigError(f"{where}: expected a [{key}] table")
-            _apply_section(getattr(obj, key), value, f"{where}.")
+            changes[key] = _apply_section(getattr(obj, key), value, f"{where}.")
         else:
-            setattr(obj, key, _coerce(where, typ, value, getattr(obj, key)))
+            changes[key] = _coerce(where, typ, value)
+    return dataclasses.replace(obj, **changes)
 
 
 def parse_set(expr: str) -> tuple[list[str], Any]:
@@ -273,7 +276,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
         path = Path(path)
         data = read_toml(path, "config file")
         try:
-            _apply_section(cfg, data, "")
+            cfg = _apply_section(cfg, data, "")
         except ConfigError as exc:
             raise ConfigError(f"{path}: {exc}") from None
     for expr in overrides:
@@ -282,7 +285,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
         for k in reversed(keys):
             nested = {k: nested}
         try:
-            _apply_section(cfg, nested, "")
+            cfg = _apply_section(cfg, nested, "")
         except ConfigError as exc:
             raise ConfigError(f"--set {expr}: {exc}") from None
     validate(cfg)
@@ -291,10 +294,36 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
 
 def config_from_dict(data: dict) -> Config:
     """A validated configuration from a parsed TOML table."""
-    cfg = Config()
-    _apply_section(cfg, data, "")
+    cfg = _apply_section(Config(), data, "")
     validate(cfg)
     return cfg
+
+
+def with_overrides(cfg: Config, changes: dict) -> Config:
+    """A validated copy of ``cfg`` with a nested table applied, e.g. ``{"train": {"episodes": 5}}``."""
+    new = _apply_section(cfg, changes, "")
+    validate(new)
+    return new
+
+
+# ---------------------------------------------------------------- profiles
+
+PROFILES: dict[str, dict[str, dict[str, Any]]] = {
+    # a smoke test that visibly learns: smaller networks and batch, a short warm-up, 150 episodes
+    # (minutes for all three schemes on a 2-core laptop; not the paper's hyper-parameters)
+    "quick": {"train": {"episodes": 150, "hidden": (64, 64), "batch_size": 128, "learning_starts": 1000}},
+    # the paper's 1000 episodes (convergence reported around 700) with its hyper-parameters
+    "paper": {"train": {"episodes": 1000}},
+}
+
+
+def apply_profile(cfg: Config, profile: str | None) -> Config:
+    """A copy of ``cfg`` with the settings of a named profile (:data:`PROFILES`)."""
+    if profile is None:
+        return cfg
+    if profile not in PROFILES:
+        raise ConfigError(f"--profile: one of {', '.join(PROFILES)}, got {profile!r}")
+    return with_overrides(cfg, PROFILES[profile])
 
 
 # ---------------------------------------------------------------- validation
@@ -348,7 +377,7 @@ def validate(cfg: Config) -> None:
     need(t.learning_starts >= 0, f"train.learning_starts: must be >= 0, got {t.learning_starts}")
     need(t.actor_preact_penalty >= 0, f"train.actor_preact_penalty: must be >= 0, got {t.actor_preact_penalty}")
     need(t.grad_clip >= 0, f"train.grad_clip: must be >= 0 (0 = off), got {t.grad_clip}")
-    need(t.precision in ("auto", "fp32", "bf16"), f"train.precision: 'auto', 'fp32' or 'bf16', got {t.precision!r}")
+    need(t.precision in PRECISIONS, f"train.precision: one of {', '.join(PRECISIONS)}, got {t.precision!r}")
     need(t.checkpoint_every >= 1, f"train.checkpoint_every: must be >= 1, got {t.checkpoint_every}")
     need(t.threads >= 0, f"train.threads: must be >= 0, got {t.threads}")
     need(t.device in ("cpu", "cuda") or t.device.startswith("cuda:"), f"train.device: 'cpu' or 'cuda', got {t.device!r}")
@@ -358,28 +387,29 @@ def validate(cfg: Config) -> None:
 
 # ---------------------------------------------------------------- TOML out
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(v)  # pragma: no cover
-
-
 def _section_lines(obj: Any) -> list[str]:
+    """``name = value  # [unit] provenance: doc`` per field; values formatted by tomli-w."""
     lines = []
     for f in fields(obj):
-        if dataclasses.is_dataclass(getattr(obj, f.name)):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
             continue
         m = f.metadata
-        lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # [{m['unit']}] {m['prov']}: {m['doc']}")
+        text = tomli_w.dumps({f.name: value}).strip()
+        text = _one_line(text) if isinstance(value, tuple) else text
+        lines.append(f"{text}  # [{m['unit']}] {m['prov']}: {m['doc']}")
     return lines
+
+
+def toml_value(value: Any) -> str:
+    """One value as TOML text on one line (what ``--set KEY=VALUE`` reads back as the same value)."""
+    return _one_line(tomli_w.dumps({"v": value}).strip())[len("v = "):]
+
+
+def _one_line(toml_text: str) -> str:
+    """tomli-w's ``key = value`` of a (nested) number array, folded onto one line."""
+    text = re.sub(r"\s*\n\s*", " ", toml_text)
+    return re.sub(r"\[ ", "[", re.sub(r",? \]", "]", text))
 
 
 def to_toml(cfg: Config) -> str:

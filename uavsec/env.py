@@ -29,6 +29,7 @@ from .rewards import RewardTerms, reward_terms
 from .scenario import Scenario
 
 NUM_SCALARS = 3  # distance to end, speed, energy: the dimension-expanded inputs (model.md sec. 8)
+ACT_DIM = 3      # speed, heading, power: the lambda of every agent (eqn:4.26)
 
 
 @dataclass

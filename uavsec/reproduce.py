@@ -14,7 +14,7 @@ import pandas as pd
 
 from .bench import eval_is_current, evaluate_all, evaluate_run
 from .config import SCHEMES, Config, to_toml
-from .train import RunFiles, apply_profile, default_run_dir, train
+from .train import RunFiles, apply_profile, default_run_dir, resolve_run_config, train
 
 
 @dataclass
@@ -39,7 +39,7 @@ def scheme_config(base: Config, scheme: str) -> Config:
 def train_stage(cfg: Config, run_dir: Path, log: Callable[[str], None], progress: bool) -> str:
     """Train unless the run is complete for this configuration; resume a partial one."""
     files = RunFiles(run_dir)
-    wanted = to_toml(cfg)
+    wanted = to_toml(resolve_run_config(cfg)[0])
     same = files.config.exists() and files.config.read_text() == wanted
     if same and files.policy.exists():
         log(f"train {cfg.scheme}: up to date in {run_dir}")
@@ -73,7 +73,7 @@ def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Pa
               figures_dir: str | Path = "figures", progress: bool = True,
               log: Callable[[str], None] = print) -> ReproduceResult:
     """Run the whole chain for the three schemes on ``base``'s scenario."""
-    apply_profile(base, profile)
+    base = apply_profile(base, profile)
     runs_dir = Path(runs_dir)
     tour = scripted_baseline(scheme_config(base, "sctpd"), runs_dir / "tour", Path(figures_dir))
     log(f"scripted nearest-user tour: FST {tour['fst_mbit']:.1f} Mbit, secrecy {tour['total_secrecy_mbit']:.1f} Mbit "

@@ -13,7 +13,6 @@ weights as an uninterrupted one (same seed, same machine, same thread count).
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import os
 import shutil
@@ -28,8 +27,8 @@ import torch
 from . import __version__
 from .atomic import atomic_path, write_text_atomic
 from .clustering import save_clustering
-from .config import Config, to_toml
-from .env import NUM_SCALARS, SecureUavEnv
+from .config import PROFILES, Config, apply_profile, to_toml, with_overrides
+from .env import ACT_DIM, NUM_SCALARS, SecureUavEnv
 from .errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
 from .learner import MADDPG, ReplayBuffer, resolve_precision
 from .metrics import episode_metrics, metric_columns
@@ -38,31 +37,12 @@ from .scenario import build_scenario
 
 CHECKPOINT_VERSION = 2  # 2: autograd networks, warm-up, saturation column
 SATURATED = 0.999  # |lambda| above this counts as a saturated actor output (metrics.csv saturation_*)
-PROFILES: dict[str, dict[str, Any]] = {
-    # a few minutes for all three schemes together on a 2-core laptop
-    "quick": {"episodes": 12},
-    # the paper's 1000 episodes (convergence reported around 700)
-    "paper": {"episodes": 1000},
-}
-
-
-def apply_profile(cfg: Config, profile: str | None) -> Config:
-    """Set the training length of a named profile ('quick' or 'paper')."""
-    if profile is None:
-        return cfg
-    if profile not in PROFILES:
-        raise ConfigError(f"--profile: one of {', '.join(PROFILES)}, got {profile!r}")
-    for key, value in PROFILES[profile].items():
-        setattr(cfg.train, key, value)
-    return cfg
-
-
 def make_learner(cfg: Config, env: SecureUavEnv) -> tuple[MADDPG, ReplayBuffer]:
     """The MADDPG agents and replay buffer for this environment."""
     t = cfg.train
-    agent = MADDPG(env.num_agents, env.obs_dim, act_dim=3, num_scalars=NUM_SCALARS, train=t, seed=cfg.seed,
+    agent = MADDPG(env.num_agents, env.obs_dim, act_dim=ACT_DIM, num_scalars=NUM_SCALARS, train=t, seed=cfg.seed,
                    device=t.device)
-    buffer = ReplayBuffer(t.buffer_size, env.num_agents, env.obs_dim, 3, seed=cfg.seed + 1, device=t.device)
+    buffer = ReplayBuffer(t.buffer_size, env.num_agents, env.obs_dim, ACT_DIM, seed=cfg.seed + 1, device=t.device)
     return agent, buffer
 
 
@@ -125,6 +105,17 @@ class _GracefulInterrupt:
             signal.signal(signal.SIGINT, self._old)
 
 
+def resolve_run_config(cfg: Config) -> tuple[Config, str | None]:
+    """The configuration as it runs here: ``train.precision`` resolved (auto -> fp32 or bf16), and the note."""
+    precision, note = resolve_precision(cfg.train.precision, cfg.train.device)
+    return with_overrides(cfg, {"train": {"precision": precision}}), note
+
+
+def _episodes_logged(metrics: Path) -> int:
+    """Rows of a run's metrics.csv (0 if there is none)."""
+    return max(len(metrics.read_text().splitlines()) - 1, 0) if metrics.exists() else 0
+
+
 def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
                      notify: Callable[[str], None]) -> tuple[Config, bool]:
     """Create or reopen the run directory; returns (config to use, whether a checkpoint is resumed)."""
@@ -132,11 +123,15 @@ def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
     if resume and not files.checkpoint.exists():
         if not files.config.exists():
             raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
-        # killed before its first checkpoint: nothing to lose, so start over with the run's own config
         run_cfg = load_run_config(files.root)
         if run_cfg.scheme != cfg.scheme:
             raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
-        run_cfg.train.episodes = cfg.train.episodes
+        logged = _episodes_logged(files.metrics)
+        if files.policy.exists() or logged >= run_cfg.train.checkpoint_every:  # trained work without its state
+            raise InputFileError(f"{files.checkpoint}: missing, so the {logged} trained episode(s) in {files.root} "
+                                 "cannot be continued; --force starts the run over")
+        # killed before its first checkpoint: nothing to lose, so start over with the run's own config
+        run_cfg = with_overrides(run_cfg, {"train": {"episodes": cfg.train.episodes}})
         notify(f"note: {files.root} stopped before its first checkpoint; starting it again from its config.toml")
         shutil.rmtree(files.root)
         files.root.mkdir(parents=True)
@@ -145,7 +140,7 @@ def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
         run_cfg = load_run_config(files.root)
         if run_cfg.scheme != cfg.scheme:
             raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
-        run_cfg.train.episodes = cfg.train.episodes  # resuming may extend a run
+        run_cfg = with_overrides(run_cfg, {"train": {"episodes": cfg.train.episodes}})  # resuming may extend a run
         return run_cfg, True
     if exists and not resume and not force:
         raise UavsecError(f"{files.root}: a run already exists; pass --resume to continue it or --force to replace it")
@@ -165,10 +160,10 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     """
     files = RunFiles(Path(run_dir))
     cfg, resuming = _prepare_run_dir(cfg, files, resume, force, notify)
-    precision, note = resolve_precision(cfg.train.precision, cfg.train.device)
-    if note:
-        notify(note)
-    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, precision=precision))  # config.toml: as run
+    cfg, note = resolve_run_config(cfg)   # config.toml says what ran
+    if note and progress:   # with the progress bar, which shows the precision too
+        notify(f"note: {note}")
+    precision = cfg.train.precision
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
     if resuming:

@@ -103,9 +103,7 @@ class MADDPG:
                  train: TrainConfig | None = None, seed: int = 0, device: str | torch.device | None = None) -> None:
         t = train if train is not None else TrainConfig()
         self.cfg = t
-        if t.precision not in ("fp32", "bf16"):
-            raise ConfigError(f"train.precision: resolve {t.precision!r} with resolve_precision() first")
-        self.precision = t.precision
+        self.precision = resolve_precision(t.precision, device if device is not None else t.device)[0]
         self.num_agents, self.obs_dim, self.act_dim, self.num_scalars = num_agents, obs_dim, act_dim, num_scalars
         self.device = torch.device(device if device is not None else t.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():

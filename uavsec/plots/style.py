@@ -18,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..atomic import atomic_path
+from ..config import SCHEMES
 from ..errors import UavsecError
 
 COLUMN_IN = 3.5   # IEEE column width, inches
@@ -28,7 +29,7 @@ DPI = 300
 
 SCHEME_LABELS = {"sctpd": "SCTPD", "ben1": "Ben1", "ben2": "Ben2"}
 SCHEME_COLORS = {"sctpd": "#1f77b4", "ben1": "#d62728", "ben2": "#2ca02c"}
-SCHEME_ORDER = ("sctpd", "ben1", "ben2")
+SCHEME_ORDER = SCHEMES
 # D1..DM: tab10 without red (J) and green, so no D looks like J
 _AGENT_CYCLE = ("#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
 JAMMER_COLOR = "#d62728"

@@ -173,3 +173,23 @@ def fig10c(metrics: Metrics, out_base: str | Path | None = None, *, window: int 
         panel_title(ax, 2, "The average FST.")
         _legend(ax, window)
         return finish(fig, out_base, formats)
+
+
+def saturation(tables: Sequence[pd.DataFrame], out_base: str | Path | None = None, *, window: int = 20,
+               formats: Sequence[str] = FORMATS) -> Drawn:
+    """Actor saturation per episode: the fraction of each agent's actor outputs with |lambda| > 0.999
+    in its flying slots (metrics.csv ``saturation_*``). A collapse shows as a curve pinned near 1:
+    tanh is then flat, its gradient ~0, and the actor no longer learns (one scheme)."""
+    with style():
+        fig, (ax,) = new_figure(1, 1, COLUMN_IN, 2.3)
+        agents = agents_in(tables, "saturation")
+        if agents:
+            draw_agents(ax, tables, "saturation", window, agents)
+            _legend(ax, window)
+        else:
+            ax.text(0.5, 0.5, "no saturation_* columns in metrics.csv\n(runs trained before the diagnostic)",
+                    ha="center", va="center", transform=ax.transAxes, fontsize=6)
+        ax.set_ylim(-0.02, 1.02)
+        panel_title(ax, None, "Saturated actor outputs (|lambda| > 0.999).")
+        ax.set_ylabel("Fraction of outputs")
+        return finish(fig, out_base, formats)

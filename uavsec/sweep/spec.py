@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..config import SCHEMES, Config, load_config, parse_set
+from ..config import PROFILES, SCHEMES, Config, load_config, parse_set, toml_value
 from ..errors import ConfigError
 from ..runs import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F401 (the sweep.json reader lives in runs)
 STATUSES = ("pending", "running", "done", "failed")
@@ -124,9 +124,7 @@ def _toml_text(value: Any) -> Any:
 
 # ---------------------------------------------------------------- the specification
 
-def _profiles() -> dict[str, dict[str, Any]]:
-    from ..train import PROFILES  # noqa: PLC0415  (lazy: train imports torch)
-
+def _profiles() -> dict[str, dict[str, dict[str, Any]]]:
     return PROFILES
 
 
@@ -181,7 +179,8 @@ class SweepSpec:
         --episodes, grid values."""
         out = list(self.overrides) + [f'scheme="{scheme}"', f"seed={seed}"]
         if self.profile is not None:
-            out += [f"train.{k}={v}" for k, v in _profiles()[self.profile].items()]
+            out += [f"{section}.{k}={toml_value(v)}" for section, table in _profiles()[self.profile].items()
+                    for k, v in table.items()]
         if self.episodes is not None:
             out.append(f"train.episodes={self.episodes}")
         return out + [f"{a.key}={a.raw[i]}" for a, i in zip(self.grid, point)]

@@ -1,0 +1,43 @@
+"""`uavsec ablation`: compare sweeps that each switch one learner change off."""
+from __future__ import annotations
+
+import click
+
+from uavsec.config import SCHEMES
+from uavsec.errors import UavsecError
+
+from .common import echo_path
+
+
+@click.command("ablation")
+@click.argument("rows", nargs=-1, required=True, metavar="LABEL=SWEEP_DIR...")
+@click.option("--scheme", default="sctpd", show_default=True, type=click.Choice(SCHEMES), help="Scheme of the trials.")
+@click.option("--last", default=20, show_default=True, type=click.IntRange(min=1),
+              help="Training metrics are means over each trial's last LAST episodes.")
+@click.option("--until", type=click.IntRange(min=1), default=None,
+              help="Cut longer trials at this episode for the training columns (a common horizon).")
+@click.option("--out", "out_file", default=None, type=click.Path(dir_okay=False),
+              help="Also write the table to this Markdown file (atomically).")
+def command(rows: tuple[str, ...], scheme: str, last: int, until: int | None, out_file: str | None) -> None:
+    """Print one line per LABEL=SWEEP_DIR: training FST, arrival rate and actor saturation over
+    the last episodes, and the evaluated FST of the final actors, per seed and on average.
+
+    \b
+    Example (the ablation of docs/reproduction.md):
+      uavsec ablation all=runs/abl/full no-penalty=runs/abl/off_penalty no-warm-up=runs/abl/off_warmup
+    """
+    from uavsec.ablation import ablation_markdown, ablation_table
+    from uavsec.atomic import write_text_atomic
+
+    folders = {}
+    for item in rows:
+        label, sep, path = item.partition("=")
+        if not sep or not label.strip() or not path.strip():
+            raise UavsecError(f"{item!r}: expected LABEL=SWEEP_DIR")
+        folders[label.strip()] = path.strip()
+    table = ablation_markdown(ablation_table(folders, scheme, last, until), last)
+    if out_file:
+        write_text_atomic(out_file, table)
+    click.echo(table, nl=False)
+    if out_file:
+        echo_path("table", out_file)
