@@ -6,7 +6,6 @@ from pathlib import Path
 import click
 
 from uavsec.config import SCHEMES
-from uavsec.clustering import save_clustering
 
 from .common import config_options, echo_path, resolve_config
 
@@ -54,22 +53,15 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
     if bench is not None:
         _eval_bench(bench, run_dir, runs_dir, out_dir, force)
         return
-    from uavsec.evaluate import MCAP_NAME, SUMMARY_NAME, check_can_write, evaluate_plan
-    from uavsec.plan import read_plan
-    from uavsec.scenario import build_scenario
+    from uavsec.evaluate import CLUSTERS_NAME, MCAP_NAME, SUMMARY_NAME, evaluate_plan
 
     if out_dir is None:
         raise click.UsageError("--plan needs --out DIR")
-    cfg = resolve_config(config_path, overrides)
-    plan = read_plan(plan_path, cfg)          # a bad plan fails here, before anything is written
-    check_can_write(out_dir, force)
-    scenario = build_scenario(cfg)
+    summary = evaluate_plan(resolve_config(config_path, overrides), plan_path, out_dir, force=force)
     out = Path(out_dir)
-    save_clustering(scenario.clustering, out / "clusters.json")
-    summary = evaluate_plan(cfg, plan, out, clustering=scenario.clustering, force=force)
     echo_path("episode log", out / MCAP_NAME)
     echo_path("summary", out / SUMMARY_NAME)
-    echo_path("clusters", out / "clusters.json")
+    echo_path("clusters", out / CLUSTERS_NAME)
     click.echo(_headline(summary))
 
 

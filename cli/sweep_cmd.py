@@ -55,18 +55,15 @@ def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profi
     their current episode and stop.
     """
     from uavsec import sweep as sw
+    from uavsec.sweep.runner import sweep_spec
 
     if summary_dir is not None:
         _print_summary(sw, Path(summary_dir))
         return
     out = Path(out_dir)
     overrides += (f'train.precision="{precision}"',) if precision else ()
-    given = schemes or seeds or grid or overrides or config_path or profile or episodes
-    if not given and (out / sw.SWEEP_FILE).exists() and not force:
-        spec = sw.load_spec(out)  # continue the stored sweep
-    else:
-        spec = sw.SweepSpec.build(schemes or "sctpd,ben1,ben2", seeds or "0", grid, overrides, config_path,
-                                  profile, episodes)
+    spec = sweep_spec(out, schemes=schemes, seeds=seeds, grid=grid, overrides=overrides, config_path=config_path,
+                      profile=profile, episodes=episodes, force=force)
     n = len(spec.trials())
     click.echo(f"sweep of {n} trial(s) into {out} ({backend} backend)", err=True)
     result = sw.run_sweep(spec, out, backend=backend, workers=workers, address=address, force=force,

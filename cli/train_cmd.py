@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from uavsec.config import SCHEMES, parse_set, with_overrides
-from uavsec.train import PROFILES, RunFiles, apply_profile, default_run_dir, load_run_config, train
+from uavsec.train import PROFILES, apply_profile, default_run_dir, resume_defaults, train
 
 from .common import config_options, echo_path, precision_option, resolve_config
 
@@ -46,11 +46,9 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     uninterrupted run (give --episodes N to extend it instead).
     """
     options = {"device": device, "threads": threads, "precision": precision}
-    if resume and out_dir and RunFiles(out_dir).config.is_file():  # what the command does not say: the run's
-        stored = load_run_config(out_dir)
-        scheme = scheme or stored.scheme
-        if episodes is None and profile is None and ["train", "episodes"] not in [parse_set(o)[0] for o in overrides]:
-            episodes = stored.train.episodes
+    if resume:  # what the command does not say: the stored run's
+        target_given = profile is not None or ["train", "episodes"] in [parse_set(o)[0] for o in overrides]
+        scheme, episodes = resume_defaults(out_dir, scheme, episodes, target_given)
     cfg = apply_profile(resolve_config(config_path, overrides, scheme=scheme, seed=seed), profile)
     given = {k: v for k, v in (options | {"episodes": episodes}).items() if v is not None}
     cfg = with_overrides(cfg, {"train": given})

@@ -18,7 +18,7 @@ from uavsec.env import SecureUavEnv
 from uavsec.evaluate import evaluate_plan
 from uavsec.export import episode_tables, export_tables
 from uavsec.metrics import run_episode
-from uavsec.plan import plan_policy, read_plan
+from uavsec.plan_csv import plan_policy, read_plan
 from uavsec.scenario import build_scenario
 
 REPO = Path(__file__).resolve().parents[1]

@@ -13,7 +13,8 @@ from uavsec.cli.main import main
 from uavsec.config import load_config, to_toml
 from uavsec.evaluate import evaluate_plan
 from uavsec.export import episode_tables
-from uavsec.plans import nearest_user_tour, write_plan_csv
+from uavsec.plan_csv import write_plan_csv
+from uavsec.tours import nearest_user_tour
 from uavsec.plots.jamgain import SlotState, allowed, jamgain, slot_gain, slot_states, sum_secrecy
 from uavsec.scenario import build_scenario
 

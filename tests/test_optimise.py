@@ -14,8 +14,8 @@ from uavsec.env import SecureUavEnv
 from uavsec.evaluate import evaluate_plan
 from uavsec.optimise import OptimiseSettings, optimise_plan, plan_frame, restore, snapshot
 from uavsec.optimise.run import tour_fst
-from uavsec.plan import read_plan
-from uavsec.plans import write_plan_csv
+from uavsec.plan_csv import read_plan
+from uavsec.plan_csv import write_plan_csv
 from uavsec.scenario import build_scenario
 
 # a small scenario: 4 random users, 2 D's + J, about 40 slots of energy

@@ -14,11 +14,11 @@ from conftest import cli_in_process as run_cli
 
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
-from uavsec.errors import InputFileError
+from uavsec.errors import InputFileError, UavsecError
 from uavsec.metrics import run_episode
-from uavsec.plan import plan_policy, read_plan
-from uavsec.plans import nearest_neighbour_order, nearest_user_tour, write_plan_csv
+from uavsec.plan_csv import plan_policy, read_plan, write_plan_csv
 from uavsec.scenario import build_scenario
+from uavsec.tours import nearest_neighbour_order, nearest_user_tour
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "tour_plan.csv"
@@ -182,7 +182,7 @@ def test_tour_is_a_valid_violation_free_plan_that_returns_home(tour, tmp_path):
 
 def test_shipped_example_is_the_current_tour(tour):
     _, _, df = tour
-    stale = "examples/tour_plan.csv is stale: regenerate it with `python -m uavsec.plans --out examples/tour_plan.csv`"
+    stale = "examples/tour_plan.csv is stale: regenerate it as examples/README.md says (uavsec.tours.nearest_user_tour)"
     shipped = pd.read_csv(EXAMPLE)
     assert list(shipped.columns) == list(df.columns) and len(shipped) == len(df), stale
     assert (shipped["uav"].to_numpy() == df["uav"].to_numpy()).all(), stale
@@ -209,3 +209,22 @@ def test_eval_cli_writes_log_summary_clusters_and_refuses_overwrite(tmp_path, mo
     assert code == 2 and "already exists" in err and "--force" in err
     code, _, err = run_cli(["eval", "--plan", str(EXAMPLE), "--out", str(out), "--force"], monkeypatch, capsys)
     assert code == 0, err
+
+
+def test_evaluate_plan_writes_clusters_and_checks_the_plan_before_writing(tmp_path):
+    """evaluate_plan (what `uavsec eval --plan` calls): a bad plan or an existing log leaves the folder as
+    it was; a good plan writes clusters.json beside episode.mcap and summary.json."""
+    from uavsec.evaluate import evaluate_plan
+
+    cfg = load_config()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("slot,uav,speed,heading,power\n1,D1,99,0,1.0\n")
+    with pytest.raises(InputFileError, match="speed"):
+        evaluate_plan(cfg, bad, tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
+    out = tmp_path / "ev"
+    summary = evaluate_plan(cfg, EXAMPLE, out)
+    assert summary["plan"] == str(EXAMPLE) and {p.name for p in out.iterdir()} == {
+        "episode.mcap", "summary.json", "clusters.json"}
+    with pytest.raises(UavsecError, match="already exists"):
+        evaluate_plan(cfg, EXAMPLE, out)

@@ -14,7 +14,7 @@ from conftest import cli_subprocess as run_cli
 
 from uavsec import sweep as sw
 from uavsec.errors import ConfigError, UavsecError
-from uavsec.sweep.runner import _prepare_dir
+from uavsec.sweep.runner import _prepare_dir, sweep_spec
 
 TINY = ["train.batch_size=32", "train.buffer_size=1000", "scenario.max_slots=15"]
 
@@ -90,6 +90,21 @@ def test_spec_round_trip_and_difference() -> None:
     msg = c.difference(a)
     assert msg.startswith("grid: --grid scenario.jammer_max_power=0.1,0.5 here vs --grid scenario.jammer_max_power=0.1,0.3")
     assert "seeds: 0 here vs 0,1" in sw.SweepSpec.build("sctpd,ben2", "0").difference(sw.SweepSpec.build("sctpd,ben2", "0-1"))
+
+
+def test_sweep_spec_continues_the_stored_sweep_unless_told_otherwise(tmp_path: Path) -> None:
+    """sweep_spec (what `uavsec sweep` calls): `--out DIR` alone continues DIR's sweep; any option that
+    defines a sweep, or --force, builds one from the options (default: all three schemes, seed 0)."""
+    from uavsec.sweep.store import write_sweep_file
+
+    out = tmp_path / "sw"
+    assert [t.name for t in sweep_spec(out).trials()] == ["sctpd-s0", "ben1-s0", "ben2-s0"]   # nothing stored
+    stored = sw.SweepSpec.build("ben2", "3-4", overrides=TINY, episodes=2)
+    out.mkdir()
+    write_sweep_file(out, stored, stored.trials(), {})
+    assert sweep_spec(out).difference(stored) is None
+    assert [t.name for t in sweep_spec(out, seeds="7").trials()] == ["sctpd-s7", "ben1-s7", "ben2-s7"]
+    assert sweep_spec(out, force=True).difference(sw.SweepSpec.build("sctpd,ben1,ben2", "0")) is None
 
 
 # ---------------------------------------------------------------- summary and aggregate

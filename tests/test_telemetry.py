@@ -20,7 +20,7 @@ from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.errors import InputFileError
 from uavsec.metrics import run_episode
-from uavsec.plan import plan_policy, read_plan
+from uavsec.plan_csv import plan_policy, read_plan
 from uavsec.scenario import build_scenario
 from uavsec.telemetry import EpisodeLogWriter, TruncatedLogWarning, read_slots
 
@@ -196,7 +196,7 @@ KILL_SCRIPT = textwrap.dedent("""
     import os, signal, sys
     from uavsec.config import load_config
     from uavsec.env import SecureUavEnv
-    from uavsec.plan import plan_policy, read_plan
+    from uavsec.plan_csv import plan_policy, read_plan
     from uavsec.scenario import build_scenario
     from uavsec.telemetry import EpisodeLogWriter
     cfg = load_config()

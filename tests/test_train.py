@@ -115,3 +115,16 @@ def test_cli_resume_keeps_the_runs_scheme_and_target(tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["train", "--resume", "--episodes", "4", "--out", str(run), "--quiet"])
     assert res.exit_code == 0, res.output
     assert len(pd.read_csv(run / "metrics.csv")) == 4
+
+
+def test_resume_defaults_come_from_the_stored_run(tmp_path: Path) -> None:
+    """resume_defaults: the stored scheme and episode target fill what the command leaves out."""
+    from uavsec.train import resume_defaults
+
+    run = tmp_path / "ben1"
+    train(tiny("ben1", episodes=3), run, progress=False, stop_after=1)
+    assert resume_defaults(run, None, None, target_given=False) == ("ben1", 3)
+    assert resume_defaults(run, "ben2", 7, target_given=False) == ("ben2", 7)
+    assert resume_defaults(run, None, None, target_given=True) == ("ben1", None)   # a profile or --set decides
+    assert resume_defaults(tmp_path / "none", None, None, target_given=False) == (None, None)
+    assert resume_defaults(None, "sctpd", None, target_given=False) == ("sctpd", None)

@@ -22,7 +22,7 @@ from .config import SCHEMES
 from .env import SecureUavEnv
 from .errors import InputFileError
 from .evaluate import evaluate_policy
-from .metrics import Policy
+from .metrics import Controller
 from .runs import (RunFiles, default_run_dir, eval_is_current, load_policy, load_run_config,  # noqa: F401
                    load_run_scenario)
 
@@ -31,7 +31,7 @@ REFERENCES = {"tour": "sctpd", "tour_ben2": "ben2", "optimised": None}
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
 
-def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Policy:
+def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Controller:
     """The run's actors as a deterministic policy obs -> (speed, heading, power)."""
     files = RunFiles(Path(run_dir))
     if not files.policy.exists():
@@ -96,7 +96,8 @@ def fly_tour(runs_dir: str | Path, name: str) -> dict:
     """Fly the nearest-user tour of the ``REFERENCES[name]`` run's configuration into RUNS/name."""
     from .clustering import save_clustering
     from .evaluate import evaluate_plan
-    from .plans import nearest_user_tour, write_plan_csv
+    from .plan_csv import write_plan_csv
+    from .tours import nearest_user_tour
 
     run = default_run_dir(REFERENCES[name], runs_dir)
     cfg = load_run_config(run)

@@ -1,7 +1,7 @@
 """Evaluation: fly one episode, stream it into ``episode.mcap``, write ``summary.json``.
 
-:func:`evaluate_policy` is general (any obs -> (speed, heading, power) policy:
-a plan, a trained actor, a heuristic); :func:`evaluate_plan` flies a plan CSV.
+:func:`evaluate_policy` is general (any :data:`~uavsec.metrics.Controller`, obs -> (speed,
+heading, power): a plan, a trained actor, a heuristic); :func:`evaluate_plan` flies a plan CSV.
 """
 from __future__ import annotations
 
@@ -9,16 +9,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .clustering import Clustering
+from .clustering import Clustering, save_clustering
 from .config import Config
 from .atomic import check_folder, write_text_atomic
 from .env import SecureUavEnv
 from .errors import UavsecError
-from .metrics import Policy, episode_summary, run_episode
-from .plan import Plan, plan_policy, read_plan
+from .metrics import Controller, episode_summary, run_episode
+from .plan_csv import Plan, plan_policy, read_plan
 from .runs import MCAP_NAME, SUMMARY_NAME
 from .scenario import Scenario, build_scenario
 from .telemetry import EpisodeLogWriter
+
+CLUSTERS_NAME = "clusters.json"  # the scenario an evaluation flew, beside its log
 
 
 def check_can_write(out_dir: str | Path, force: bool = False) -> Path:
@@ -33,7 +35,7 @@ def check_can_write(out_dir: str | Path, force: bool = False) -> Path:
     return mcap
 
 
-def evaluate_policy(cfg: Config, scenario: Scenario, policy: Policy, out_dir: str | Path, *,
+def evaluate_policy(cfg: Config, scenario: Scenario, policy: Controller, out_dir: str | Path, *,
                     max_slots: int | None = None, force: bool = False,
                     extra: dict[str, Any] | None = None, limit_name: str = "max_slots") -> dict:
     """Fly one episode of ``policy``, logging every slot to ``out_dir/episode.mcap`` (slot 0 included),
@@ -58,9 +60,15 @@ def evaluate_policy(cfg: Config, scenario: Scenario, policy: Policy, out_dir: st
 
 def evaluate_plan(cfg: Config, plan: str | Path | Plan, out_dir: str | Path,
                   clustering: Clustering | None = None, force: bool = False) -> dict:
-    """Fly a plan (CSV path or :class:`Plan`) to its last slot or until the energy runs out."""
+    """Fly a plan (CSV path or :class:`Plan`) to its last slot or until the energy runs out.
+
+    What ``uavsec eval --plan``, the reproduction's tour and the references share: the plan is read
+    and the folder checked before anything is written; then ``out_dir`` receives ``clusters.json``
+    (``clustering``, else the clustering of ``cfg``), ``episode.mcap`` and ``summary.json``.
+    """
     plan = plan if isinstance(plan, Plan) else read_plan(plan, cfg)
     check_can_write(out_dir, force)
     scenario = build_scenario(cfg, clustering)
+    save_clustering(scenario.clustering, Path(out_dir) / CLUSTERS_NAME)
     return evaluate_policy(cfg, scenario, plan_policy(plan), out_dir, max_slots=plan.num_slots, force=force,
                            extra={"plan": plan.source, "plan_slots": plan.num_slots}, limit_name="plan_end")

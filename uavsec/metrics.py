@@ -11,7 +11,9 @@ import numpy as np
 
 from .env import SecureUavEnv, SlotRecord
 
-Policy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+# what flies an episode: observations (A, obs_dim) -> commanded (speed, heading, power), each (A,)
+# (not :class:`uavsec.learner.Policy`, the exported actor networks)
+Controller = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 PER_AGENT = ("actor_loss", "critic_loss", "saturation", "accel_violation", "distance_violation", "arrived", "energy_left")
 EPISODE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
@@ -23,7 +25,7 @@ def metric_columns(agents: list[str]) -> list[str]:
     return list(EPISODE_COLUMNS) + [f"{p}_{a}" for a in agents for p in PER_AGENT]
 
 
-def run_episode(env: SecureUavEnv, policy: Policy, on_slot: Callable[[SlotRecord], None] | None = None,
+def run_episode(env: SecureUavEnv, policy: Controller, on_slot: Callable[[SlotRecord], None] | None = None,
                 max_slots: int | None = None) -> list[SlotRecord]:
     """Reset ``env`` and fly ``policy`` (obs -> speed, heading, power) until every UAV has finished."""
     obs = env.reset()

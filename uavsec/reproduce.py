@@ -56,17 +56,16 @@ def train_stage(cfg: Config, run_dir: Path, log: Callable[[str], None], progress
 
 def scripted_baseline(cfg: Config, out_dir: Path, figures_dir: Path) -> dict:
     """Cluster stage + the nearest-user tour of this scenario as a scripted reference (eqn-free baseline)."""
-    from .clustering import save_clustering
     from .evaluate import evaluate_plan
-    from .plans import nearest_user_tour, write_plan_csv
+    from .plan_csv import write_plan_csv
     from .plots.layout import plot_layout
     from .scenario import build_scenario
+    from .tours import nearest_user_tour
 
     scenario = build_scenario(cfg)
-    save_clustering(scenario.clustering, out_dir / "clusters.json")
     plot_layout(scenario.clustering, scenario, figures_dir / "layout")
     plan = write_plan_csv(nearest_user_tour(cfg, scenario), out_dir / "tour_plan.csv")
-    return evaluate_plan(cfg, plan, out_dir, clustering=scenario.clustering, force=True)
+    return evaluate_plan(cfg, plan, out_dir, clustering=scenario.clustering, force=True)  # + clusters.json
 
 
 def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Path = "runs",

@@ -18,6 +18,7 @@ import os
 import shutil
 import signal
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -33,7 +34,7 @@ from .errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
 from .learner import MADDPG, ReplayBuffer, resolve_precision
 from .metrics import episode_metrics, metric_columns
 from .runs import RunFiles, default_run_dir, load_run_config, load_run_scenario  # noqa: F401 (re-exported)
-from .scenario import build_scenario
+from .scenario import Scenario, build_scenario
 
 CHECKPOINT_VERSION = 2  # 2: autograd networks, warm-up, saturation column
 SATURATED = 0.999  # |lambda| above this counts as a saturated actor output (metrics.csv saturation_*)
@@ -150,81 +151,139 @@ def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
     return cfg, False
 
 
+def resume_defaults(run_dir: str | Path | None, scheme: str | None, episodes: int | None,
+                    target_given: bool) -> tuple[str | None, int | None]:
+    """What ``uavsec train --resume`` takes from the stored run when the command does not say it.
+
+    The scheme defaults to the run's; the episode target defaults to the run's own
+    ``train.episodes`` unless ``episodes`` or another target (``target_given``: a profile, or
+    ``--set train.episodes``) is given. Without a stored ``config.toml`` nothing changes.
+    """
+    if run_dir is None or not RunFiles(Path(run_dir)).config.is_file():
+        return scheme, episodes
+    stored = load_run_config(run_dir)
+    if episodes is None and not target_given:
+        episodes = stored.train.episodes
+    return scheme or stored.scheme, episodes
+
+
+def _open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: bool,
+              notify: Callable[[str], None]) -> tuple[Config, Scenario, dict | None]:
+    """Prepare the run directory and the process: returns (config as it runs, scenario, checkpoint or None).
+
+    A new run writes ``clusters.json`` and ``config.toml`` (what ran: precision resolved); a resumed one
+    reads its checkpoint and its stored clustering.
+    """
+    cfg, resuming = _prepare_run_dir(cfg, files, resume, force, notify)
+    cfg, note = resolve_run_config(cfg)   # config.toml says what ran
+    if note and progress:   # with the progress bar, which shows the precision too
+        notify(f"note: {note}")
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    if resuming:
+        state = load_checkpoint(files.checkpoint)
+        return cfg, load_run_scenario(files.root, cfg), state
+    scenario = build_scenario(cfg)
+    save_clustering(scenario.clustering, files.clusters)
+    write_text_atomic(files.config, to_toml(cfg))
+    return cfg, scenario, None
+
+
+def _restore_state(state: dict, files: RunFiles, agent: MADDPG, buffer: ReplayBuffer,
+                   columns: list[str]) -> tuple[list[dict], int]:
+    """Load a checkpoint into the learner, buffer and torch RNG; returns (metrics rows so far, last episode).
+
+    metrics.csv is rewritten from the checkpoint, dropping rows logged after it.
+    """
+    try:
+        agent.load_state_dict(state["agent"], where=str(files.checkpoint))
+        buffer.load_state_dict(state["buffer"])
+    except InputFileError as exc:
+        raise InputFileError(f"{files.checkpoint}: {exc}" if str(files.checkpoint) not in str(exc) else str(exc)) from None
+    except (KeyError, RuntimeError, ValueError) as exc:
+        raise InputFileError(f"{files.checkpoint}: does not fit this scenario ({str(exc).splitlines()[0][:160]})") from None
+    torch.set_rng_state(state["torch_rng"])
+    rows = list(state["metrics"])
+    _write_metrics(files.metrics, columns, rows)
+    return rows, int(state["episode"])
+
+
+@dataclass
+class _EpisodeFlight:
+    """What one training episode left: the slot records, whether any update ran, saturated slots per agent."""
+
+    records: list
+    updated: bool
+    saturated: np.ndarray
+
+
+def _fly_training_episode(env: SecureUavEnv, agent: MADDPG, buffer: ReplayBuffer, reward_scale: float,
+                          pause_at: tuple[int, int] | None, episode: int, pause_marker: Path | None,
+                          interrupt: "_GracefulInterrupt") -> _EpisodeFlight:
+    """One episode of Algorithm 1 (alg:algorithm1): act with exploration noise (uniform while warming
+    up), step the environment, store the transition, update every agent when due."""
+    obs = env.reset()
+    flight = _EpisodeFlight(records=[], updated=False, saturated=np.zeros(env.num_agents))
+    while not env.episode_over:
+        lam, actor_out = agent.act_and_actor(obs, explore=True, uniform=agent.warming_up(buffer))
+        next_obs, rec = env.step(*env.commands_from_actions(lam))
+        buffer.add(obs, lam, rec.reward * reward_scale, next_obs, rec.finished, rec.acting)
+        flight.updated |= agent.step_update(buffer)
+        flight.saturated += (np.abs(actor_out) > SATURATED).mean(1) * rec.acting
+        flight.records.append(rec)
+        obs = next_obs
+        if pause_at == (episode, env.slot):
+            _hold_for_test(pause_marker, interrupt)
+    return flight
+
+
+def _episode_row(env: SecureUavEnv, episode: int, flight: _EpisodeFlight, losses: dict) -> dict:
+    """The metrics.csv row of one episode: episode metrics, actor saturation and the mean losses per agent."""
+    row = {"episode": episode} | episode_metrics(env, flight.records)
+    flown = np.maximum(np.stack([r.acting for r in flight.records]).sum(0), 1)
+    for i, a in enumerate(env.agents):
+        row[f"saturation_{a}"] = float(flight.saturated[i] / flown[i])
+        row[f"actor_loss_{a}"] = float(losses["actor_loss"][i])
+        row[f"critic_loss_{a}"] = float(losses["critic_loss"][i])
+    return row
+
+
+def _check_finite(row: dict, updated: bool, files: RunFiles, cfg: Config, last_saved: int) -> None:
+    """Stop with :class:`TrainingDiverged` on a NaN or inf (losses are NaN by design before the first update)."""
+    checked = [v for key, v in row.items() if updated or "_loss_" not in key]
+    if all(np.isfinite(v) for v in checked):
+        return
+    kept = (f"the last good checkpoint (episode {last_saved}) is kept" if last_saved else
+            f"no checkpoint was written yet (train.checkpoint_every = {cfg.train.checkpoint_every})")
+    raise TrainingDiverged(f"{files.root}: NaN or inf in episode {row['episode']}'s losses or rewards; training "
+                           f"stopped, {kept}")
+
+
 def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool = False,
           progress: bool = True, stop_after: int | None = None,
           notify: Callable[[str], None] = lambda message: None) -> Path:
-    """Train ``cfg.scheme`` into ``run_dir``; returns the run directory.
+    """Train ``cfg.scheme`` into ``run_dir`` (Algorithm 1, alg:algorithm1); returns the run directory.
 
     ``stop_after`` ends after that many episodes of this call (tests use it to
     simulate an interruption); ``notify`` receives one-line notes for the user.
     """
     files = RunFiles(Path(run_dir))
-    cfg, resuming = _prepare_run_dir(cfg, files, resume, force, notify)
-    cfg, note = resolve_run_config(cfg)   # config.toml says what ran
-    if note and progress:   # with the progress bar, which shows the precision too
-        notify(f"note: {note}")
-    precision = cfg.train.precision
-    if cfg.train.threads:
-        torch.set_num_threads(cfg.train.threads)
-    if resuming:
-        state = load_checkpoint(files.checkpoint)
-        scenario = load_run_scenario(files.root, cfg)
-    else:
-        scenario = build_scenario(cfg)
-        save_clustering(scenario.clustering, files.clusters)
-        write_text_atomic(files.config, to_toml(cfg))
-        state = None
+    cfg, scenario, state = _open_run(cfg, files, resume, force, progress, notify)
     torch.manual_seed(cfg.seed)
     env = SecureUavEnv(cfg, scenario)
     agent, buffer = make_learner(cfg, env)
     columns = metric_columns(env.agents)
-    rows: list[dict] = []
-    start = 0
-    if state is not None:
-        try:
-            agent.load_state_dict(state["agent"], where=str(files.checkpoint))
-            buffer.load_state_dict(state["buffer"])
-        except InputFileError as exc:
-            raise InputFileError(f"{files.checkpoint}: {exc}" if str(files.checkpoint) not in str(exc) else str(exc)) from None
-        except (KeyError, RuntimeError, ValueError) as exc:
-            raise InputFileError(f"{files.checkpoint}: does not fit this scenario ({str(exc).splitlines()[0][:160]})") from None
-        torch.set_rng_state(state["torch_rng"])
-        rows, start = list(state["metrics"]), int(state["episode"])
-        _write_metrics(files.metrics, columns, rows)
+    rows, start = _restore_state(state, files, agent, buffer, columns) if state is not None else ([], 0)
     total = cfg.train.episodes
-    bar = _progress_bar(total, start, f"{cfg.scheme} [{precision}]", progress)
-    scale = cfg.rewards.reward_scale
+    bar = _progress_bar(total, start, f"{cfg.scheme} [{cfg.train.precision}]", progress)
     done_this_call, last_saved = 0, start
-    pause, pause_marker = _test_pause_point()
+    pause_at, pause_marker = _test_pause_point()
     with _GracefulInterrupt() as interrupt:
         for episode in range(start + 1, total + 1):
-            obs = env.reset()
-            records, updated = [], False
-            saturated = np.zeros(env.num_agents)
-            while not env.episode_over:
-                lam, actor_out = agent.act_and_actor(obs, explore=True, uniform=agent.warming_up(buffer))
-                next_obs, rec = env.step(*env.commands_from_actions(lam))
-                buffer.add(obs, lam, rec.reward * scale, next_obs, rec.finished, rec.acting)
-                updated |= agent.step_update(buffer)
-                saturated += (np.abs(actor_out) > SATURATED).mean(1) * rec.acting
-                records.append(rec)
-                obs = next_obs
-                if pause == (episode, env.slot):
-                    _hold_for_test(pause_marker, interrupt)
-            row = {"episode": episode} | episode_metrics(env, records)
-            losses = agent.pop_losses()
-            flown = np.maximum(np.stack([r.acting for r in records]).sum(0), 1)
-            for i, a in enumerate(env.agents):
-                row[f"saturation_{a}"] = float(saturated[i] / flown[i])
-                row[f"actor_loss_{a}"] = float(losses["actor_loss"][i])
-                row[f"critic_loss_{a}"] = float(losses["critic_loss"][i])
-            # losses are NaN by design while the buffer is still filling (no update yet)
-            checked = [v for k, v in row.items() if updated or "_loss_" not in k]
-            if not all(np.isfinite(v) for v in checked):
-                kept = (f"the last good checkpoint (episode {last_saved}) is kept" if last_saved else
-                        f"no checkpoint was written yet (train.checkpoint_every = {cfg.train.checkpoint_every})")
-                raise TrainingDiverged(f"{files.root}: NaN or inf in episode {episode}'s losses or rewards; training "
-                                       f"stopped, {kept}")
+            flight = _fly_training_episode(env, agent, buffer, cfg.rewards.reward_scale, pause_at, episode,
+                                           pause_marker, interrupt)
+            row = _episode_row(env, episode, flight, agent.pop_losses())
+            _check_finite(row, flight.updated, files, cfg, last_saved)
             rows.append(row)
             _write_metrics(files.metrics, columns, rows)
             done_this_call += 1

@@ -56,7 +56,7 @@ def make_env(run: str | None, overrides: list[str]):
 
 def commands(env, policy: str, seed: int) -> np.ndarray:
     """(slots, 3, A) speed, heading, power of every slot: made by flying ``env`` once (the tour reads its state)."""
-    from uavsec.plans import nearest_user_tour
+    from uavsec.tours import nearest_user_tour
 
     n = env.s.max_slots
     if policy == "tour":

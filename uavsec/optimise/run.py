@@ -1,6 +1,6 @@
 """The ``uavsec optimise`` stage: optimise, write the plan, fly it like any plan, compare with the tours.
 
-OUT/ receives ``plan.csv`` (the plan, columns of :mod:`uavsec.plan`), ``optimise.json`` (budget,
+OUT/ receives ``plan.csv`` (the plan, columns of :mod:`uavsec.plan_csv`), ``optimise.json`` (budget,
 FST after each stage, rollouts, run time, the scripted tours' FST and the margin over them),
 ``config.toml``, ``clusters.json`` and, from :func:`uavsec.evaluate.evaluate_plan` on the written
 CSV, ``episode.mcap`` and ``summary.json`` -- the same files as ``uavsec eval --plan``.
@@ -40,11 +40,11 @@ def _with_scheme(cfg: Config, scheme: str) -> Config:
 
 
 def tour_fst(cfg: Config, scenario: Scenario) -> float:
-    """FST (eqn:4.21) of the nearest-user tour of :mod:`uavsec.plans` on this scenario."""
+    """FST (eqn:4.21) of the nearest-user tour of :mod:`uavsec.tours` on this scenario."""
     from ..env import SecureUavEnv
     from ..metrics import run_episode
-    from ..plan import Plan, plan_agents, plan_policy
-    from ..plans import nearest_user_tour
+    from ..plan_csv import Plan, plan_agents, plan_policy
+    from ..tours import nearest_user_tour
 
     df = nearest_user_tour(cfg, scenario)
     agents, _ = plan_agents(cfg)
@@ -79,7 +79,7 @@ def optimise_run(cfg: Config, out_dir: str | Path, *, budget: str = "default", f
     """Optimise the plan of ``cfg``'s scenario into ``out_dir``; returns the report."""
     from ..clustering import save_clustering
     from ..evaluate import evaluate_plan
-    from ..plans import write_plan_csv
+    from ..plan_csv import write_plan_csv
 
     if budget not in BUDGETS:
         raise UavsecError(f"budget {budget!r}: choose one of {', '.join(BUDGETS)}")

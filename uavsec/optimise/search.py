@@ -24,7 +24,7 @@ import numpy as np
 
 from ..config import Config
 from ..env import SecureUavEnv
-from ..plans import nearest_neighbour_order
+from ..tours import nearest_neighbour_order
 from ..scenario import Scenario
 from .controller import J_SEGMENTS, Block, blocks_of, decode, fly_schedule
 from .rollout import Outcome, Tally, fly_commands, restore, snapshot

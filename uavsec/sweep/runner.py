@@ -5,9 +5,9 @@ import contextlib
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
-from ..config import to_toml
+from ..config import SCHEMES, to_toml
 from ..errors import InputFileError, UavsecError
 from .backends import RayBackend, _episodes_in, default_workers, make_backend
 from .spec import STATUSES, SWEEP_FILE, SweepSpec, Trial
@@ -21,6 +21,8 @@ from .store import (
 )
 from .summary import summarize
 
+_INTERRUPTED = "interrupted; re-run to resume from the last checkpoint"
+
 
 @dataclass
 class SweepResult:
@@ -32,6 +34,18 @@ class SweepResult:
 
     def count(self, status: str) -> int:
         return sum(t.status == status for t in self.trials)
+
+
+def sweep_spec(out_dir: str | Path, *, schemes: str | None = None, seeds: str | None = None,
+               grid: Sequence[str] = (), overrides: Sequence[str] = (), config_path: str | Path | None = None,
+               profile: str | None = None, episodes: int | None = None, force: bool = False) -> SweepSpec:
+    """The sweep a ``uavsec sweep`` command means: with no option that defines a sweep, the one stored in
+    ``out_dir`` is continued (unless ``force``); otherwise the options build it (default: all three
+    schemes, seed 0)."""
+    given = schemes or seeds or grid or overrides or config_path or profile or episodes
+    if not given and (Path(out_dir) / SWEEP_FILE).exists() and not force:
+        return load_spec(Path(out_dir))
+    return SweepSpec.build(schemes or ",".join(SCHEMES), seeds or "0", grid, overrides, config_path, profile, episodes)
 
 
 def _prepare_dir(out: Path, spec: SweepSpec, force: bool) -> list[Trial]:
@@ -106,85 +120,126 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, backend: str = "local", w
 
 def _execute(out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial], meta: dict, backend: str,
              workers: int | None, address: str | None, progress: bool) -> bool:
-    """The scheduling loop: at most ``capacity`` trials in flight, so 'running' means running."""
+    """Run ``todo`` on the backend; returns whether Ctrl-C stopped the sweep (a second Ctrl-C re-raises)."""
     configs = {t.name: spec.config_of(t) for t in todo}
     if backend == "local" and workers is None:
         workers = min(default_workers(), len(todo))
+    be = _open_backend(backend, workers, address, configs)
+    meta["workers"] = be.capacity
+    run = _Schedule(out, spec, trials, todo, meta, be, configs, progress)
+    aborted = False
+    try:
+        run.loop()
+    except KeyboardInterrupt:
+        aborted = True
+    finally:
+        run.close(aborted)
+    if aborted:
+        raise KeyboardInterrupt
+    return run.stopping
+
+
+def _open_backend(backend: str, workers: int | None, address: str | None, configs: dict[str, Any]) -> Any:
+    """The backend; a Ray cluster without a GPU refuses trials that train on cuda."""
     be = make_backend(backend, workers, address)
     if isinstance(be, RayBackend):
         need_gpu = any(c.train.device.startswith("cuda") for c in configs.values())
         if need_gpu and not be.resources.get("GPU"):
             be.close()
             raise UavsecError("train.device=cuda, but the Ray cluster has no GPU (set train.device=\"cpu\")")
-    meta["workers"] = be.capacity
-    # seed-major order (all schemes of seed 0, then seed 1, ...): a sweep cut short still
-    # holds every scheme at the seeds it reached, which is what a comparison needs
-    queue = sorted(todo, key=lambda t: spec.seeds.index(t.seed))  # stable: keeps scheme x grid order
-    inflight: dict[Any, Trial] = {}
-    seen = {t.name: (t.episodes if t.status == "done" else _episodes_in(out / t.name / "metrics.csv"))
-            for t in trials}
-    bar = _progress(sum(t.episodes for t in trials), sum(min(seen[t.name], t.episodes) for t in trials), progress)
-    stopping = aborted = False
+    return be
 
-    def refresh() -> None:
-        for t in inflight.values():
-            n = min(t.episodes, _episodes_in(out / t.name / "metrics.csv"))
-            if n > seen[t.name]:
-                bar.update(n - seen[t.name])
-                seen[t.name] = n
-        counts = {s: sum(t.status == s for t in trials) for s in STATUSES}
-        bar.set_postfix_str(f"trials {counts['done']}/{len(trials)} done, {counts['running']} running, "
-                            f"{counts['failed']} failed", refresh=True)
 
-    try:
-        while queue or inflight:
+class _Schedule:
+    """The scheduling loop: at most ``capacity`` trials in flight, so 'running' means running;
+    sweep.json is rewritten on every change and the progress bar counts episodes."""
+
+    def __init__(self, out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial], meta: dict, be: Any,
+                 configs: dict[str, Any], progress: bool):
+        self.out, self.spec, self.trials, self.meta, self.be, self.configs = out, spec, trials, meta, be, configs
+        # seed-major order (all schemes of seed 0, then seed 1, ...): a sweep cut short still
+        # holds every scheme at the seeds it reached, which is what a comparison needs
+        self.queue = sorted(todo, key=lambda t: spec.seeds.index(t.seed))  # stable: keeps scheme x grid order
+        self.inflight: dict[Any, Trial] = {}
+        self.seen = {t.name: (t.episodes if t.status == "done" else _episodes_in(out / t.name / "metrics.csv"))
+                     for t in trials}
+        self.bar = _progress(sum(t.episodes for t in trials),
+                             sum(min(self.seen[t.name], t.episodes) for t in trials), progress)
+        self.stopping = False
+
+    def _save(self) -> None:
+        write_sweep_file(self.out, self.spec, self.trials, self.meta)
+
+    def loop(self) -> None:
+        """Submit, wait, collect until every trial ended; the first Ctrl-C stops submitting."""
+        while self.queue or self.inflight:
             try:
-                while queue and not stopping and len(inflight) < be.capacity:
-                    t = queue.pop(0)
-                    gpus = 1 if configs[t.name].train.device.startswith("cuda") and backend == "ray" else 0
-                    task = {"run_dir": str(out / t.name), "config_toml": to_toml(configs[t.name]), "threads": 1}
-                    inflight[be.submit(task, gpus)] = t
-                    t.status, t.error, t.started_at, t.finished_at = "running", None, _now(), None
-                    t.attempts += 1
-                    write_sweep_file(out, spec, trials, meta)
-                if not inflight:
+                self._submit_ready()
+                if not self.inflight:
                     break
-                for h in be.wait(list(inflight), timeout=1.0):
-                    t = inflight.pop(h)
-                    res = be.result(h)
-                    t.status, t.error = res.get("status", "failed"), res.get("error")
-                    if stopping and t.status == "failed" and isinstance(be, RayBackend):  # we cancelled it
-                        t.status, t.error = "pending", "interrupted; re-run to resume from the last checkpoint"
-                    for k in ("episodes_done", "host", "eval"):
-                        if k in res:
-                            setattr(t, k, res[k])
-                    t.train_s += float(res.get("train_s", 0.0))  # over all attempts
-                    t.train_cpu_s += float(res.get("train_cpu_s", 0.0))
-                    t.eval_s += float(res.get("eval_s", 0.0))
-                    t.finished_at = _now()
-                    if t.status == "done" and seen[t.name] < t.episodes:
-                        bar.update(t.episodes - seen[t.name])
-                        seen[t.name] = t.episodes
-                    write_sweep_file(out, spec, trials, meta)
-                refresh()
+                for handle in self.be.wait(list(self.inflight), timeout=1.0):
+                    self._collect(handle)
+                self._refresh()
             except KeyboardInterrupt:
-                if stopping:
+                if self.stopping:
                     raise
-                stopping = True
-                bar.write(f"interrupted: {len(inflight)} running trial(s) checkpoint after their current episode; "
-                          "Ctrl-C again to stop at once")
-                if isinstance(be, RayBackend):
-                    for h in inflight:
-                        be._ray.cancel(h)
-    except KeyboardInterrupt:
-        aborted = True
-    finally:
-        for t in inflight.values():
+                self._stop()
+
+    def _submit_ready(self) -> None:
+        while self.queue and not self.stopping and len(self.inflight) < self.be.capacity:
+            t = self.queue.pop(0)
+            cfg = self.configs[t.name]
+            gpus = 1 if cfg.train.device.startswith("cuda") and isinstance(self.be, RayBackend) else 0
+            task = {"run_dir": str(self.out / t.name), "config_toml": to_toml(cfg), "threads": 1}
+            self.inflight[self.be.submit(task, gpus)] = t
+            t.status, t.error, t.started_at, t.finished_at = "running", None, _now(), None
+            t.attempts += 1
+            self._save()
+
+    def _collect(self, handle: Any) -> None:
+        """Record a finished trial's result (times add up over attempts)."""
+        t = self.inflight.pop(handle)
+        res = self.be.result(handle)
+        t.status, t.error = res.get("status", "failed"), res.get("error")
+        if self.stopping and t.status == "failed" and isinstance(self.be, RayBackend):  # we cancelled it
+            t.status, t.error = "pending", _INTERRUPTED
+        for key in ("episodes_done", "host", "eval"):
+            if key in res:
+                setattr(t, key, res[key])
+        t.train_s += float(res.get("train_s", 0.0))
+        t.train_cpu_s += float(res.get("train_cpu_s", 0.0))
+        t.eval_s += float(res.get("eval_s", 0.0))
+        t.finished_at = _now()
+        if t.status == "done" and self.seen[t.name] < t.episodes:
+            self.bar.update(t.episodes - self.seen[t.name])
+            self.seen[t.name] = t.episodes
+        self._save()
+
+    def _refresh(self) -> None:
+        """Advance the bar by the episodes the running trials logged; show the trial counts."""
+        for t in self.inflight.values():
+            n = min(t.episodes, _episodes_in(self.out / t.name / "metrics.csv"))
+            if n > self.seen[t.name]:
+                self.bar.update(n - self.seen[t.name])
+                self.seen[t.name] = n
+        counts = {s: sum(t.status == s for t in self.trials) for s in STATUSES}
+        self.bar.set_postfix_str(f"trials {counts['done']}/{len(self.trials)} done, {counts['running']} running, "
+                                 f"{counts['failed']} failed", refresh=True)
+
+    def _stop(self) -> None:
+        """First Ctrl-C: submit no more; running trials checkpoint after their current episode."""
+        self.stopping = True
+        self.bar.write(f"interrupted: {len(self.inflight)} running trial(s) checkpoint after their current episode; "
+                       "Ctrl-C again to stop at once")
+        if isinstance(self.be, RayBackend):
+            for handle in self.inflight:
+                self.be._ray.cancel(handle)
+
+    def close(self, aborted: bool) -> None:
+        """Trials still in flight go back to pending (resumable); the backend closes (at once if ``aborted``)."""
+        for t in self.inflight.values():
             if t.status == "running":
-                t.status, t.error = "pending", "interrupted; re-run to resume from the last checkpoint"
-        bar.close()
-        be.close(abort=aborted)
-        write_sweep_file(out, spec, trials, meta)
-    if aborted:
-        raise KeyboardInterrupt
-    return stopping
+                t.status, t.error = "pending", _INTERRUPTED
+        self.bar.close()
+        self.be.close(abort=aborted)
+        self._save()

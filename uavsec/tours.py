@@ -1,4 +1,4 @@
-"""Scripted plans from simple optimisers (baselines and examples for ``uavsec eval --plan``).
+"""Scripted tours: plans made by simple controllers (baselines and examples for ``uavsec eval --plan``).
 
 :func:`nearest_user_tour` is the hand-written tour of model.md sec. 13: each D
 visits its cluster's users in nearest-neighbour order at about the
@@ -9,27 +9,21 @@ stand-off distance, jamming at P_J^max. Every command keeps |a| below a_max
 
 The plan is produced by flying the controller through :class:`SecureUavEnv`
 (the controller reads the environment's state, the plan records its
-commands), so replaying the CSV reproduces the same flight.
-
-Usage: ``python -m uavsec.plans --out examples/tour_plan.csv [--config F] [--set K=V]``.
+commands), so replaying the CSV reproduces the same flight. ``uavsec reproduce`` writes it
+(``tour_plan.csv``) and flies it; :func:`uavsec.plan_csv.write_plan_csv` writes any plan table.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .config import Config, load_config
+from .config import Config
 from .energy import return_energy_threshold
 from .env import SecureUavEnv
-from .errors import UavsecError
 from .kinematics import eavesdropper_position
-from .plan import COLUMNS
+from .plan_csv import COLUMNS
 from .scenario import Scenario, build_scenario
 
 
@@ -199,37 +193,3 @@ def nearest_user_tour(cfg: Config, scenario: Scenario | None = None,
                                   "power": power}))
         env.step(speed, heading, power)
     return pd.concat(rows, ignore_index=True)[list(COLUMNS)]
-
-
-def write_plan_csv(df: pd.DataFrame, path: str | Path) -> Path:
-    """Write a plan table as CSV, atomically."""
-    path = Path(path)
-    missing = [c for c in COLUMNS if c not in df.columns]
-    if missing:
-        raise UavsecError(f"plan table lacks column(s) {', '.join(missing)}")
-    with atomic_path(path) as tmp:
-        df[list(COLUMNS)].to_csv(tmp, index=False)
-    return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m uavsec.plans",
-                                     description="Write the nearest-user tour plan (model.md sec. 13) as CSV.")
-    parser.add_argument("--out", required=True, help="plan CSV to write, e.g. examples/tour_plan.csv")
-    parser.add_argument("--config", default=None, help="TOML configuration (see `uavsec config show`)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one configuration field (repeatable)")
-    args = parser.parse_args(argv)
-    try:
-        cfg = load_config(args.config, args.overrides)
-        df = nearest_user_tour(cfg)
-        write_plan_csv(df, args.out)
-    except UavsecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    print(f"wrote {args.out}: {df['slot'].max()} slots x {df['uav'].nunique()} UAVs")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

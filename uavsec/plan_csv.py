@@ -1,4 +1,4 @@
-"""Scripted plans: read and validate a plan CSV, and fly it as a policy.
+"""Plan CSVs: read and validate one, write one, and fly it as a controller.
 
 A plan CSV has the columns ``slot,uav,speed,heading,power``: one row per slot
 (1, 2, ..., N without gaps) and per controlled UAV (D1..DM and J; no J in Ben2),
@@ -17,11 +17,16 @@ import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .atomic import atomic_path
 from .config import Config
-from .errors import InputFileError
+from .errors import InputFileError, UavsecError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 COLUMNS = ("slot", "uav", "speed", "heading", "power")
 # Rounding slack for headings printed with few digits (3.1416 > pi); the value is used as
@@ -105,65 +110,101 @@ def read_plan(path: str | Path, cfg: Config) -> Plan:
     if not rows:
         raise InputFileError(f"{path}: no data rows; expected one row per slot (from 1) and UAV")
     agents, p_max = plan_agents(cfg)
-    index_of = {a: i for i, a in enumerate(agents)}
-    v_max = cfg.scenario.v_max
-    accepted_uavs = ", ".join(agents) + (" (scheme ben2 has no jammer J)" if not cfg.has_jammer else "")
-    # limits per numeric column: (low, high, text of what is accepted)
-    entries: dict[tuple[int, int], int] = {}  # (slot, agent) -> line
+    accepted = _RowRules(cfg, agents, p_max)
+    first_line: dict[tuple[int, int], int] = {}  # (slot, agent) -> line
     values: list[tuple[int, int, float, float, float]] = []
     for r, (line, fields) in enumerate(rows, start=1):
         where = f"{path}: row {r} (line {line})"
         if len(fields) != len(header):
             raise InputFileError(f"{where}: {len(fields)} fields, expected {len(header)} ({','.join(header)})")
-        raw = {c: fields[i].strip() for c, i in col.items()}
-        try:
-            slot_f = float(raw["slot"])
-        except ValueError:
-            slot_f = math.nan
-        if not (math.isfinite(slot_f) and slot_f.is_integer() and slot_f >= 1):
-            raise InputFileError(f"{where}, column slot: {raw['slot']!r} is not accepted; expected an integer >= 1")
-        slot = int(slot_f)
-        uav = raw["uav"].upper()
-        if uav not in index_of:
-            raise InputFileError(f"{where}, column uav: {raw['uav']!r} is not a UAV of this configuration; "
-                                 f"accepted: {accepted_uavs}")
-        i = index_of[uav]
-        nums = []
-        limits = {"speed": (0.0, v_max, f"0 <= speed <= v_max = {v_max:g} m/s"),
-                  "heading": (-math.pi - HEADING_SLACK_RAD, math.pi + HEADING_SLACK_RAD, "-pi <= heading <= pi rad"),
-                  "power": (0.0, float(p_max[i]), f"0 <= power <= P_max = {p_max[i]:g} W for {uav}")}
-        for c in ("speed", "heading", "power"):
-            lo, hi, text = limits[c]
-            try:
-                v = float(raw[c])
-            except ValueError:
-                raise InputFileError(f"{where}, column {c}: {raw[c]!r} is not a number; accepted: {text}") from None
-            if not math.isfinite(v):
-                raise InputFileError(f"{where}, column {c}: {raw[c]!r} is not a finite number; accepted: {text}")
-            if not lo <= v <= hi:
-                raise InputFileError(f"{where}, column {c}: {v:g} is out of range; accepted: {text} (no clipping)")
-            nums.append(v)
-        if (slot, i) in entries:
-            raise InputFileError(f"{where}: duplicate row for slot {slot}, uav {uav} "
-                                 f"(first given at line {entries[slot, i]}); give one row per slot and UAV")
-        entries[slot, i] = line
+        slot, i, *nums = accepted.parse({c: fields[k].strip() for c, k in col.items()}, where)
+        if (slot, i) in first_line:
+            raise InputFileError(f"{where}: duplicate row for slot {slot}, uav {agents[i]} "
+                                 f"(first given at line {first_line[slot, i]}); give one row per slot and UAV")
+        first_line[slot, i] = line
         values.append((slot, i, *nums))
+    return Plan(agents=agents, commands=_commands_table(path, values, agents), source=str(path))
+
+
+class _RowRules:
+    """What one data row of a plan may hold for ``cfg``: parses a row or names the column at fault."""
+
+    def __init__(self, cfg: Config, agents: list[str], p_max: np.ndarray):
+        self.index_of = {a: i for i, a in enumerate(agents)}
+        self.v_max, self.p_max = cfg.scenario.v_max, p_max
+        self.accepted_uavs = ", ".join(agents) + (" (scheme ben2 has no jammer J)" if not cfg.has_jammer else "")
+
+    def parse(self, raw: dict[str, str], where: str) -> tuple[int, int, float, float, float]:
+        """(slot, agent index, speed, heading, power) of one row, each checked against its range."""
+        slot = self._slot(raw["slot"], where)
+        uav = raw["uav"].upper()
+        if uav not in self.index_of:
+            raise InputFileError(f"{where}, column uav: {raw['uav']!r} is not a UAV of this configuration; "
+                                 f"accepted: {self.accepted_uavs}")
+        i = self.index_of[uav]
+        limits = self._limits(i, uav)
+        speed, heading, power = (_number(raw[c], where, c, *limits[c]) for c in ("speed", "heading", "power"))
+        return slot, i, speed, heading, power
+
+    @staticmethod
+    def _slot(text: str, where: str) -> int:
+        try:
+            slot = float(text)
+        except ValueError:
+            slot = math.nan
+        if not (math.isfinite(slot) and slot.is_integer() and slot >= 1):
+            raise InputFileError(f"{where}, column slot: {text!r} is not accepted; expected an integer >= 1")
+        return int(slot)
+
+    def _limits(self, i: int, uav: str) -> dict[str, tuple[float, float, str]]:
+        """(low, high, text of what is accepted) per numeric column for agent ``i`` (C7's v_max, C8, C9)."""
+        return {"speed": (0.0, self.v_max, f"0 <= speed <= v_max = {self.v_max:g} m/s"),
+                "heading": (-math.pi - HEADING_SLACK_RAD, math.pi + HEADING_SLACK_RAD, "-pi <= heading <= pi rad"),
+                "power": (0.0, float(self.p_max[i]), f"0 <= power <= P_max = {self.p_max[i]:g} W for {uav}")}
+
+
+def _number(text: str, where: str, column: str, low: float, high: float, accepted: str) -> float:
+    """A finite number within [low, high], never clipped."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputFileError(f"{where}, column {column}: {text!r} is not a number; accepted: {accepted}") from None
+    if not math.isfinite(value):
+        raise InputFileError(f"{where}, column {column}: {text!r} is not a finite number; accepted: {accepted}")
+    if not low <= value <= high:
+        raise InputFileError(f"{where}, column {column}: {value:g} is out of range; accepted: {accepted} (no clipping)")
+    return value
+
+
+def _commands_table(path: Path, values: list[tuple[int, int, float, float, float]], agents: list[str]) -> np.ndarray:
+    """``commands[n, i]`` from the parsed rows; every slot 1..N needs one row per UAV."""
     arr = np.array(values, dtype=float)
-    slots = arr[:, 0].astype(int)
+    slots, who = arr[:, 0].astype(int), arr[:, 1].astype(int)
     n = int(slots.max())
     present = np.zeros((n, len(agents)), dtype=bool)
-    present[slots - 1, arr[:, 1].astype(int)] = True
+    present[slots - 1, who] = True
     empty = np.flatnonzero(~present.any(axis=1))
     if empty.size:
         raise InputFileError(f"{path}: slot {empty[0] + 1} is missing; slots must run 1..{n} without gaps, "
                              f"each with one row per UAV ({', '.join(agents)})")
-    gap_slot, gap_agent = np.argwhere(~present)[0] if (~present).any() else (None, None)
-    if gap_slot is not None:
+    if (~present).any():
+        gap_slot, gap_agent = np.argwhere(~present)[0]
         raise InputFileError(f"{path}: slot {gap_slot + 1} has no row for uav {agents[gap_agent]}; "
                              f"every slot needs one row per UAV ({', '.join(agents)})")
     commands = np.zeros((n, len(agents), 3))
-    commands[slots - 1, arr[:, 1].astype(int)] = arr[:, 2:]
-    return Plan(agents=agents, commands=commands, source=str(path))
+    commands[slots - 1, who] = arr[:, 2:]
+    return commands
+
+
+def write_plan_csv(df: "pd.DataFrame", path: str | Path) -> Path:
+    """Write a plan table (the columns of :data:`COLUMNS`) as CSV, atomically."""
+    path = Path(path)
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise UavsecError(f"plan table lacks column(s) {', '.join(missing)}")
+    with atomic_path(path) as tmp:
+        df[list(COLUMNS)].to_csv(tmp, index=False)
+    return path
 
 
 class PlanPolicy:
