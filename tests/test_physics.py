@@ -262,8 +262,8 @@ def test_separation_violations():
 # ------------------------------------------------------------------ rewards (eqn:4.27 - eqn:4.35)
 
 def test_reward_terms_by_hand():
-    k = CFG.rewards  # kappa_ec 1, rd1 10, rd2 50, rd3 0.01, ar 500, nar -500, th 25, nth 1, A -5, L -10
-    t = reward_terms(k, np.array([170.0, 126.0]), 1.0, np.array([False, True]), np.array([3.0, 4.0]),
+    rewards = CFG.rewards  # kappa_ec 1, rd1 10, rd2 50, rd3 0.01, ar 500, nar -500, th 25, nth 1, A -5, L -10
+    t = reward_terms(rewards, np.array([170.0, 126.0]), 1.0, np.array([False, True]), np.array([3.0, 4.0]),
                      np.array([100.0, 10.0]), np.array([False, True]), np.array([False, True]), 2.0,
                      np.array([True, False]), np.array([False, True]))
     np.testing.assert_allclose(t.energy, [-170.0, -126.0])
@@ -274,10 +274,10 @@ def test_reward_terms_by_hand():
     np.testing.assert_allclose(t.distance, [0.0, -10.0])
     np.testing.assert_allclose(t.total(), [-170 + 50 - 5, -126 + 85.454545 + 500 + 2 - 10], atol=1e-5)
     # not arrived at the last slot: kappa_nar
-    terms = reward_terms(k, np.array([170.0]), 1.0, np.array([False]), np.array([0.0]), np.array([300.0]),
+    terms = reward_terms(rewards, np.array([170.0]), 1.0, np.array([False]), np.array([0.0]), np.array([300.0]),
                          np.array([True]), np.array([False]), 0.0, np.array([False]), np.array([False]))
     assert terms.arrival.tolist() == [-500.0]
     np.testing.assert_allclose(terms.total(), [-170.0 - 500.0])
     # scalars broadcast like numpy arithmetic
-    assert float(reward_terms(k, 168.49, 1.0, False, 0.0, 0.0, False, False, 1.0, False, False).total()) == \
+    assert float(reward_terms(rewards, 168.49, 1.0, False, 0.0, 0.0, False, False, 1.0, False, False).total()) == \
         pytest.approx(-168.49 + 25.0)

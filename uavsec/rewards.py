@@ -24,7 +24,7 @@ class RewardTerms:
         return self.energy + self.return_dist + self.arrival + self.secrecy + self.accel + self.distance
 
 
-def reward_terms(k: RewardConfig, power_w: np.ndarray, slot_s: float, returning: np.ndarray,
+def reward_terms(rewards: RewardConfig, power_w: np.ndarray, slot_s: float, returning: np.ndarray,
                  delta_dist: np.ndarray, dist_to_end: np.ndarray, last_slot: np.ndarray, arrived: np.ndarray,
                  throughput_mbit: float, accel_violation: np.ndarray, distance_violation: np.ndarray) -> RewardTerms:
     """All reward terms of one slot.
@@ -40,10 +40,11 @@ def reward_terms(k: RewardConfig, power_w: np.ndarray, slot_s: float, returning:
     p, dd, d = (np.asarray(x, dtype=float) for x in (power_w, delta_dist, dist_to_end))
     ret, last, arr, acc, dis = (np.asarray(x, dtype=bool) for x in (returning, last_slot, arrived, accel_violation,
                                                                      distance_violation))
-    energy = -k.kappa_ec * p * slot_s                                                           # eqn:4.27
-    return_dist = np.where(ret, k.kappa_rd1 * dd + k.kappa_rd2 / (1.0 + k.kappa_rd3 * d), 0.0)  # eqn:4.30
-    arrival = np.where(last, np.where(arr, k.kappa_ar, k.kappa_nar), 0.0)                      # eqn:4.31
-    secrecy = np.where(ret, k.kappa_nth, k.kappa_th) * float(throughput_mbit)                  # eqn:4.32
-    accel = np.where(acc, k.kappa_a, 0.0)                                                       # conAcce
-    distance = np.where(dis, k.kappa_l, 0.0)                                                    # conDis
+    energy = -rewards.kappa_ec * p * slot_s                                                    # eqn:4.27
+    near = rewards.kappa_rd2 / (1.0 + rewards.kappa_rd3 * d)
+    return_dist = np.where(ret, rewards.kappa_rd1 * dd + near, 0.0)                              # eqn:4.30
+    arrival = np.where(last, np.where(arr, rewards.kappa_ar, rewards.kappa_nar), 0.0)            # eqn:4.31
+    secrecy = np.where(ret, rewards.kappa_nth, rewards.kappa_th) * float(throughput_mbit)        # eqn:4.32
+    accel = np.where(acc, rewards.kappa_a, 0.0)                                                  # conAcce
+    distance = np.where(dis, rewards.kappa_l, 0.0)                                               # conDis
     return RewardTerms(energy, return_dist, arrival, secrecy, accel, distance)
