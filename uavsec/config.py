@@ -311,7 +311,9 @@ def with_overrides(cfg: Config, changes: dict) -> Config:
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # a smoke test that visibly learns: smaller networks and batch, a short warm-up, 150 episodes
     # (minutes for all three schemes on a 2-core laptop; not the paper's hyper-parameters)
-    "quick": {"train": {"episodes": 150, "hidden": (64, 64), "batch_size": 128, "learning_starts": 1000}},
+    # (one thread: small networks gain nothing from a second one, and lose much when it is busy)
+    "quick": {"train": {"episodes": 150, "hidden": (64, 64), "batch_size": 128, "learning_starts": 1000,
+                        "threads": 1}},
     # the paper's 1000 episodes (convergence reported around 700) with its hyper-parameters
     "paper": {"train": {"episodes": 1000}},
 }
