@@ -2,14 +2,13 @@
 figure and its CSV, and the CLI's one-line errors."""
 from __future__ import annotations
 
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import cli_in_process
 
 from uavsec import channel
-from uavsec.cli.main import main
 from uavsec.config import load_config, to_toml
 from uavsec.evaluate import evaluate_plan
 from uavsec.export import episode_tables
@@ -85,26 +84,15 @@ def test_figure_and_curve_are_written(episode, tmp_path):
     assert list(curve["slot"]) == sorted(curve["slot"]) and (curve["best_gain_mbps"] >= 0).all()
 
 
-def _cli(args, monkeypatch, capsys):
-    monkeypatch.delenv("UAVSEC_DEBUG", raising=False)
-    monkeypatch.setattr(sys, "argv", ["uavsec", *args])
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr()
-
-
 def test_cli(episode, tmp_path, monkeypatch, capsys):
     out, _ = episode
-    code, res = _cli(["plot", "jamgain", "--episode", str(out), "--slot", "3", "--out", str(tmp_path),
+    code, _, err = cli_in_process(["plot", "jamgain", "--episode", str(out), "--slot", "3", "--out", str(tmp_path),
                       "--format", "png"], monkeypatch, capsys)
-    assert code == 0, res.err
+    assert code == 0, err
     assert (tmp_path / "jamgain.png").exists()
-    code, res = _cli(["plot", "jamgain", "--episode", str(out), "--slot", "999", "--out", str(tmp_path / "x")],
+    code, _, err = cli_in_process(["plot", "jamgain", "--episode", str(out), "--slot", "999", "--out", str(tmp_path / "x")],
                      monkeypatch, capsys)
-    assert code == 2 and res.err.count("\n") == 1 and "--slot 999" in res.err
-    code, res = _cli(["plot", "jamgain", "--episode", str(tmp_path / "nothing"), "--out", str(tmp_path / "y")],
+    assert code == 2 and err.count("\n") == 1 and "--slot 999" in err
+    code, _, err = cli_in_process(["plot", "jamgain", "--episode", str(tmp_path / "nothing"), "--out", str(tmp_path / "y")],
                      monkeypatch, capsys)
-    assert code == 2 and res.err.count("\n") == 1 and "episode.mcap" in res.err
+    assert code == 2 and err.count("\n") == 1 and "episode.mcap" in err

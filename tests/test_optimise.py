@@ -3,12 +3,11 @@ constraint, replays exactly from its CSV, is deterministic, and the CLI keeps th
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 import pytest
+from conftest import cli_in_process
 
-from uavsec.cli.main import main
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.evaluate import evaluate_plan
@@ -75,25 +74,14 @@ def test_optimiser_is_deterministic_for_a_seed():
     assert a.history == b.history
 
 
-def _cli(args: list[str], monkeypatch, capsys) -> tuple[int, str]:
-    monkeypatch.delenv("UAVSEC_DEBUG", raising=False)
-    monkeypatch.setattr(sys, "argv", ["uavsec", *args])
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr().err
-
-
 def test_cli_refuses_bad_input_with_one_line(tmp_path, monkeypatch, capsys):
-    code, err = _cli(["optimise", "--out", str(tmp_path / "o"), "--budget", "huge"], monkeypatch, capsys)
+    code, _, err = cli_in_process(["optimise", "--out", str(tmp_path / "o"), "--budget", "huge"], monkeypatch, capsys)
     assert code == 2 and err.count("\n") == 1 and "huge" in err
     (tmp_path / "o").mkdir()
     (tmp_path / "o" / "plan.csv").write_text("slot,uav,speed,heading,power\n")
-    code, err = _cli(["optimise", "--out", str(tmp_path / "o")], monkeypatch, capsys)
+    code, _, err = cli_in_process(["optimise", "--out", str(tmp_path / "o")], monkeypatch, capsys)
     assert code == 2 and err.count("\n") == 1 and "--force" in err
-    code, err = _cli(["optimise", "--out", str(tmp_path / "p"), "--set", "scenario.num_uavs=0"], monkeypatch, capsys)
+    code, _, err = cli_in_process(["optimise", "--out", str(tmp_path / "p"), "--set", "scenario.num_uavs=0"], monkeypatch, capsys)
     assert code == 2 and err.count("\n") == 1
     assert not (tmp_path / "p").exists()
 
@@ -103,7 +91,7 @@ def test_cli_writes_plan_report_and_evaluation(tmp_path, monkeypatch, capsys):
     args = ["optimise", "--out", str(out), "--budget", "quick", "--quiet", "--set", "scenario.e_max=2500.0"]
     for s in SMALL[:3]:
         args += ["--set", s]
-    code, err = _cli(args, monkeypatch, capsys)
+    code, _, err = cli_in_process(args, monkeypatch, capsys)
     assert code == 0, err
     rep = json.loads((out / "optimise.json").read_text())
     summary = json.loads((out / "summary.json").read_text())
