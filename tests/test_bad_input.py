@@ -26,8 +26,8 @@ from uavsec.config import load_config
 from uavsec.train import CHECKPOINT_VERSION, train
 
 EXE = Path(sys.executable).with_name("uavsec")
-TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32", "train.hidden=[32, 32]",
-        "train.checkpoint_every=2", "train.threads=1"]
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
+        "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]
 TINY_SET = [a for s in TINY for a in ("--set", s)]
 
 

@@ -20,8 +20,8 @@ from uavsec.evaluate import evaluate_plan
 from uavsec.telemetry import read_slots
 from uavsec.train import load_checkpoint, train
 
-TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32", "train.hidden=[32, 32]",
-        "train.checkpoint_every=2", "train.threads=1"]
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
+        "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]
 EPISODES = 4  # ~48 transitions: the learner updates from episode 3 on, so the weights matter
 
 

@@ -34,8 +34,8 @@ from uavsec.export import episode_tables
 from uavsec.telemetry import TruncatedLogWarning
 from uavsec.train import load_checkpoint, train
 
-TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.hidden=[32, 32]",
-        "train.checkpoint_every=2", "train.threads=1"]
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
+        "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]
 EPISODES = 10
 SEED = 7
 WAIT_S = 300.0   # for one run to reach its hold point: generous, so a slow or loaded machine only waits longer

@@ -15,8 +15,8 @@ from uavsec.scenario import build_scenario
 from uavsec.train import load_checkpoint, train
 
 # a short episode (about 12 slots on 2 kJ) and a small learner keep these tests fast
-TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32", "train.hidden=[32, 32]",
-        "train.checkpoint_every=2", "train.threads=1"]
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
+        "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]
 
 
 def tiny(scheme: str = "sctpd", episodes: int = 4, seed: int = 0, extra: tuple[str, ...] = ()) -> object:
