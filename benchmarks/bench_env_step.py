@@ -7,7 +7,7 @@ hidden 256-128-64):
 
 1. ``SecureUavEnv.step`` alone, on uniform random lambdas over many episodes, and the
    PettingZoo wrapper's ``step`` on the same lambdas (microseconds per slot);
-2. ``--slots`` slots of the training loop exactly as :func:`uavsec.train.train` runs it
+2. ``--slots`` slots of the training loop exactly as :func:`uavsec.stages.train.train` runs it
    (``agent.act`` -> ``env.step`` -> ``buffer.add`` -> ``agent.step_update``, after the replay
    learner's warm-up, so every slot updates every agent), timing ``env.step`` inside it.
 
@@ -32,9 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uavsec.config import load_config  # noqa: E402
 from uavsec.env import SecureUavEnv  # noqa: E402
-from uavsec.pz_env import UavSecParallelEnv  # noqa: E402
-from uavsec.scenario import build_scenario  # noqa: E402
-from uavsec.train import make_learner  # noqa: E402
+from uavsec.env.pz_env import UavSecParallelEnv  # noqa: E402
+from uavsec.model.scenario import build_scenario  # noqa: E402
+from uavsec.stages.train import make_learner  # noqa: E402
 
 
 class Clock:

@@ -2,7 +2,7 @@
 
 Run:  .venv/bin/python benchmarks/bench_train.py [--slots 60] [--blocks 3]
 
-The loop is the one of ``uavsec.train.train`` (act with exploration, env step,
+The loop is the one of ``uavsec.stages.train.train`` (act with exploration, env step,
 buffer add, one MADDPG update per slot) on the default scenario with the
 paper's hyper-parameters, one thread, learning already started (the buffer
 is pre-filled past ``learning_starts`` with the learner's own warm-up
@@ -21,8 +21,8 @@ import torch
 
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
-from uavsec.scenario import build_scenario
-from uavsec.train import make_learner
+from uavsec.model.scenario import build_scenario
+from uavsec.stages.train import make_learner
 
 
 class Trainer:

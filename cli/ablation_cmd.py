@@ -26,8 +26,8 @@ def command(rows: tuple[str, ...], scheme: str, last: int, until: int | None, ou
     Example (the ablation of docs/reproduction.md):
       uavsec ablation all=runs/abl/full no-penalty=runs/abl/off_penalty no-warm-up=runs/abl/off_warmup
     """
-    from uavsec.ablation import ablation_markdown, ablation_table
-    from uavsec.atomic import write_text_atomic
+    from uavsec.stages.ablation import ablation_markdown, ablation_table
+    from uavsec.runfiles.atomic import write_text_atomic
 
     folders = {}
     for item in rows:

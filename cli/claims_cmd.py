@@ -23,7 +23,7 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
 
     Claims are judged on the training metrics (metrics.csv) of every scheme's
     runs; several seeds are averaged episode by episode, and a last column says
-    on which seeds each claim holds alone. Criteria: `uavsec.claims` docstring
+    on which seeds each claim holds alone. Criteria: `uavsec.stages.claims` docstring
     and docs/reproduction.md.
 
     \b
@@ -32,8 +32,8 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
       uavsec claims --runs-dir figures/data       # the committed paper-profile runs
       uavsec claims --runs-dir runs/sweep --out claims.md
     """
-    from uavsec.atomic import write_text_atomic
-    from uavsec.claims import claims_report
+    from uavsec.runfiles.atomic import write_text_atomic
+    from uavsec.stages.claims import claims_report
     from uavsec.plots.runs import find_runs
 
     runset = find_runs(runs_dir, explicit=parse_runs(run_items))

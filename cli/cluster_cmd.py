@@ -5,9 +5,9 @@ from pathlib import Path
 
 import click
 
-from uavsec.atomic import check_folder
-from uavsec.clustering import save_clustering
-from uavsec.scenario import build_scenario
+from uavsec.runfiles.atomic import check_folder
+from uavsec.model.clustering import save_clustering
+from uavsec.model.scenario import build_scenario
 
 from .common import config_options, echo_path, resolve_config
 

@@ -53,7 +53,7 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
     if bench is not None:
         _eval_bench(bench, run_dir, runs_dir, out_dir, force)
         return
-    from uavsec.evaluate import CLUSTERS_NAME, MCAP_NAME, SUMMARY_NAME, evaluate_plan
+    from uavsec.stages.evaluate import CLUSTERS_NAME, MCAP_NAME, SUMMARY_NAME, evaluate_plan
 
     if out_dir is None:
         raise click.UsageError("--plan needs --out DIR")
@@ -66,8 +66,8 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
 
 
 def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | None, force: bool) -> None:
-    from uavsec.bench import evaluate_all, evaluate_run
-    from uavsec.train import default_run_dir
+    from uavsec.stages.bench import evaluate_all, evaluate_run
+    from uavsec.stages.train import default_run_dir
 
     if bench == "all":
         if run_dir is not None:

@@ -27,8 +27,8 @@ def command(mcap_file: str, fmt: str, out_dir: str) -> None:
     A log whose writer was killed (episode.mcap.partial) is read up to its last
     flushed chunk, with a warning.
     """
-    from uavsec.export import export_tables
-    from uavsec.telemetry import TruncatedLogWarning
+    from uavsec.runfiles.export import export_tables
+    from uavsec.runfiles.telemetry import TruncatedLogWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TruncatedLogWarning)

@@ -51,7 +51,7 @@ def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], o
       uavsec plot fig10 --run sctpd=runs/sctpd_2 --format pdf
     """
     from uavsec.plots import make_figures
-    from uavsec.runs import find_runs
+    from uavsec.runfiles.runs import find_runs
     from uavsec.plots.style import parse_formats
 
     formats = parse_formats(fmt)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from uavsec.train import PROFILES
+from uavsec.stages.train import PROFILES
 
 from .common import config_options, echo_path, resolve_config
 
@@ -31,7 +31,7 @@ def command(profile: str, config_path: str | None, overrides: tuple[str, ...], r
     table of the paper's claims (held / not held, with numbers). For several
     seeds with confidence bands use `uavsec sweep`.
     """
-    from uavsec.reproduce import reproduce, reproduce_seeds
+    from uavsec.stages.reproduce import reproduce, reproduce_seeds
 
     cfg = resolve_config(config_path, overrides)
     if figures_dir is None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from uavsec.config import SCHEMES, parse_set, with_overrides
-from uavsec.train import PROFILES, apply_profile, default_run_dir, resume_defaults, train
+from uavsec.stages.train import PROFILES, apply_profile, default_run_dir, resume_defaults, train
 
 from .common import config_options, echo_path, precision_option, resolve_config
 

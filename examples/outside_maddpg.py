@@ -1,12 +1,12 @@
 """An outside MADDPG on uavsec's env: TorchRL's DDPG objective with centralised critics (issue 15).
 
 The learner's cross-check, as the independent physics model is the env's. The
-environment is ``uavsec.pz_env.UavSecParallelEnv`` seen through TorchRL's
+environment is ``uavsec.env.pz_env.UavSecParallelEnv`` seen through TorchRL's
 ``PettingZooWrapper`` (the way into TorchRL and BenchMARL); everything that
 learns (networks, exploration, replay, loss, target updates, optimisers) is
 TorchRL's. uavsec is used only for the env and, so that both learners are
 measured by the same code, for the per-episode metrics
-(``uavsec.metrics.episode_metrics`` over the slot records that the env keeps in
+(``uavsec.stages.metrics.episode_metrics`` over the slot records that the env keeps in
 ``last_record``).
 
 Configuration, as close to the paper (model.md sec. 10) as TorchRL allows:
@@ -47,8 +47,8 @@ from torchrl.modules import AdditiveGaussianModule, MultiAgentMLP
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 from uavsec.config import load_config
-from uavsec.metrics import episode_metrics
-from uavsec.pz_env import UavSecParallelEnv
+from uavsec.stages.metrics import episode_metrics
+from uavsec.env.pz_env import UavSecParallelEnv
 
 GROUP = "uavs"
 CURVE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",

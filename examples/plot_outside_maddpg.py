@@ -24,8 +24,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from uavsec.config import load_config  # noqa: E402
-from uavsec.export import episode_tables  # noqa: E402
-from uavsec.scenario import build_scenario  # noqa: E402
+from uavsec.runfiles.export import episode_tables  # noqa: E402
+from uavsec.model.scenario import build_scenario  # noqa: E402
 
 CURVE_KEYS = ("episode", "slots", "avg_cum_reward", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "avg_speed")
 COLOURS = {"D1": "tab:blue", "D2": "tab:orange", "J": "tab:green"}

@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from uavsec.ablation import ablation_markdown, ablation_table
+from uavsec.stages.ablation import ablation_markdown, ablation_table
 from uavsec.errors import UavsecError
 
 SWEEP = Path(__file__).resolve().parents[1] / "figures" / "seeds" / "data"

@@ -23,7 +23,7 @@ from conftest import cli_in_process as run_cli
 from mcap.writer import Writer
 
 from uavsec.config import load_config
-from uavsec.train import CHECKPOINT_VERSION, train
+from uavsec.stages.train import CHECKPOINT_VERSION, train
 
 EXE = Path(sys.executable).with_name("uavsec")
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
@@ -74,7 +74,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     cfg = lambda scheme: load_config(None, [*TINY, f'scheme="{scheme}"', "train.episodes=2"])  # noqa: E731
     out = {"sctpd": train(cfg("sctpd"), root / "sctpd", progress=False),
            "ben2": train(cfg("ben2"), root / "ben2", progress=False)}
-    from uavsec.evaluate import evaluate_plan
+    from uavsec.stages.evaluate import evaluate_plan
 
     plan = root / "plan.csv"
     plan.write_text(plan_text(12))

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uavsec.claims import Claim, claims_markdown, claims_report, evaluate_claims, evaluate_claims_per_seed
+from uavsec.stages.claims import Claim, claims_markdown, claims_report, evaluate_claims, evaluate_claims_per_seed
 
 N = 100  # episodes; first / last 10% = 10 episodes
 

@@ -14,11 +14,11 @@ import pytest
 import torch
 from mcap.reader import make_reader
 
-from uavsec.bench import evaluate_run
+from uavsec.stages.bench import evaluate_run
 from uavsec.config import load_config
-from uavsec.evaluate import evaluate_plan
-from uavsec.telemetry import read_slots
-from uavsec.train import load_checkpoint, train
+from uavsec.stages.evaluate import evaluate_plan
+from uavsec.runfiles.telemetry import read_slots
+from uavsec.stages.train import load_checkpoint, train
 
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
         "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]

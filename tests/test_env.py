@@ -20,8 +20,8 @@ from pettingzoo.test import parallel_api_test
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.errors import UavsecError
-from uavsec.pz_env import UavSecParallelEnv
-from uavsec.scenario import build_scenario
+from uavsec.env.pz_env import UavSecParallelEnv
+from uavsec.model.scenario import build_scenario
 
 
 def make(overrides=()):

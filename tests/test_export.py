@@ -15,11 +15,11 @@ import pytest
 
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
-from uavsec.evaluate import evaluate_plan
-from uavsec.export import episode_tables, export_tables
-from uavsec.metrics import run_episode
-from uavsec.plan_csv import plan_policy, read_plan
-from uavsec.scenario import build_scenario
+from uavsec.stages.evaluate import evaluate_plan
+from uavsec.runfiles.export import episode_tables, export_tables
+from uavsec.stages.metrics import run_episode
+from uavsec.stages.plan_csv import plan_policy, read_plan
+from uavsec.model.scenario import build_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "tour_plan.csv"

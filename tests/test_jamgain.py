@@ -1,4 +1,4 @@
-"""The jamming-gain map (issue 14): same sums as uavsec.channel and as the logged episode, the
+"""The jamming-gain map (issue 14): same sums as uavsec.model.channel and as the logged episode, the
 figure and its CSV, and the CLI's one-line errors."""
 from __future__ import annotations
 
@@ -8,14 +8,14 @@ import pandas as pd
 import pytest
 from conftest import cli_in_process
 
-from uavsec import channel
+from uavsec.model import channel
 from uavsec.config import load_config, to_toml
-from uavsec.evaluate import evaluate_plan
-from uavsec.export import episode_tables
-from uavsec.plan_csv import write_plan_csv
-from uavsec.tours import nearest_user_tour
+from uavsec.stages.evaluate import evaluate_plan
+from uavsec.runfiles.export import episode_tables
+from uavsec.stages.plan_csv import write_plan_csv
+from uavsec.stages.tours import nearest_user_tour
 from uavsec.plots.jamgain import SlotState, allowed, jamgain, slot_gain, slot_states, sum_secrecy
-from uavsec.scenario import build_scenario
+from uavsec.model.scenario import build_scenario
 
 SHORT = ["scenario.e_max=2500.0"]
 

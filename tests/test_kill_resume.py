@@ -27,12 +27,12 @@ import torch
 from conftest import EXE, cli_env
 from conftest import flat_tensors as flat
 
-import uavsec.env
+import uavsec.env.core
 from uavsec.config import load_config
 from uavsec.errors import TrainingDiverged
-from uavsec.export import episode_tables
-from uavsec.telemetry import TruncatedLogWarning
-from uavsec.train import load_checkpoint, train
+from uavsec.runfiles.export import episode_tables
+from uavsec.runfiles.telemetry import TruncatedLogWarning
+from uavsec.stages.train import load_checkpoint, train
 
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
         "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]
@@ -185,7 +185,7 @@ def _long_plan(path: Path, slots: int = 150) -> None:
 _HELD_EVAL = (
     "import sys, time\n"
     "from pathlib import Path\n"
-    "from uavsec.telemetry import EpisodeLogWriter\n"
+    "from uavsec.runfiles.telemetry import EpisodeLogWriter\n"
     "hold, marker = int(sys.argv[1]), Path(sys.argv[2])\n"
     "write = EpisodeLogWriter.write\n"
     "def held(self, rec):\n"
@@ -252,7 +252,7 @@ def test_nan_reward_stops_with_last_good_checkpoint(bad: float, tmp_path: Path, 
     checkpoint (episode 2), which still loads, is from before the NaN, and resumes cleanly."""
     cfg = load_config(None, [*TINY, f"seed={SEED}", "train.episodes=6"])
     clean = train(cfg, tmp_path / "clean", progress=False, stop_after=2)
-    original = uavsec.env.SecureUavEnv.step
+    original = uavsec.env.core.SecureUavEnv.step
     episodes = {"n": 0}
 
     def poisoned_step(self, *args):  # type: ignore[no-untyped-def]
@@ -263,7 +263,7 @@ def test_nan_reward_stops_with_last_good_checkpoint(bad: float, tmp_path: Path, 
             rec.reward[0] = bad
         return obs, rec
 
-    monkeypatch.setattr(uavsec.env.SecureUavEnv, "step", poisoned_step)
+    monkeypatch.setattr(uavsec.env.core.SecureUavEnv, "step", poisoned_step)
     run = tmp_path / "run"
     with pytest.raises(TrainingDiverged) as err:
         train(cfg, run, progress=False)
@@ -274,7 +274,7 @@ def test_nan_reward_stops_with_last_good_checkpoint(bad: float, tmp_path: Path, 
     assert all(torch.isfinite(t).all() for t in flat(state["agent"]) if t.is_floating_point())
     # the kept checkpoint is the one an un-poisoned run has after 2 episodes: from before the NaN
     assert_same_tensors(state["agent"], load_checkpoint(clean / "checkpoint.pt")["agent"])
-    monkeypatch.setattr(uavsec.env.SecureUavEnv, "step", original)
+    monkeypatch.setattr(uavsec.env.core.SecureUavEnv, "step", original)
     train(cfg, run, progress=False, resume=True)   # the kept state continues as if nothing happened
     train(cfg, clean, progress=False, resume=True)
     assert (run / "metrics.csv").read_text() == (clean / "metrics.csv").read_text()
@@ -284,14 +284,14 @@ def test_nan_reward_stops_with_last_good_checkpoint(bad: float, tmp_path: Path, 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_nan_before_first_checkpoint_does_not_claim_one(tmp_path: Path, monkeypatch) -> None:
     cfg = load_config(None, [*TINY, f"seed={SEED}", "train.episodes=4"])
-    original = uavsec.env.SecureUavEnv.step
+    original = uavsec.env.core.SecureUavEnv.step
 
     def poisoned_step(self, *args):  # type: ignore[no-untyped-def]
         obs, rec = original(self, *args)
         rec.reward = rec.reward * float("nan")
         return obs, rec
 
-    monkeypatch.setattr(uavsec.env.SecureUavEnv, "step", poisoned_step)
+    monkeypatch.setattr(uavsec.env.core.SecureUavEnv, "step", poisoned_step)
     with pytest.raises(TrainingDiverged) as err:
         train(cfg, tmp_path / "run", progress=False)
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
@@ -301,7 +301,7 @@ def test_nan_before_first_checkpoint_does_not_claim_one(tmp_path: Path, monkeypa
 def test_nan_through_the_cli_is_one_line(tmp_path: Path) -> None:
     """The same stop through the console script: exit 2, one `error:` line naming the checkpoint."""
     script = (
-        "import sys, uavsec.env as e\n"
+        "import sys, uavsec.env.core as e\n"
         "orig, n = e.SecureUavEnv.step, [0]\n"
         "def step(self, *a):\n"
         "    n[0] += self.slot == 0\n"

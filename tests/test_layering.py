@@ -18,12 +18,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "uavsec"
-PHYSICS = ("channel", "kinematics", "energy", "fairness", "rewards")
-GEOMETRY = ("scenario", "clustering")
-NOT_UNDER_PHYSICS = ("env", "pz_env", "learner", "plots", "cli", "sweep", "train", "evaluate", "bench", "reproduce")
-IO = ("atomic", "telemetry", "telemetry_read", "export", "runs")
-NOT_UNDER_PLOTS = ("uavsec.env", "uavsec.pz_env", "uavsec.learner", "uavsec.sweep.backends", "uavsec.sweep.runner",
-                   "uavsec.train", "torch")
+PHYSICS = ("channel", "kinematics", "energy", "fairness", "rewards")   # uavsec.model.<name>
+GEOMETRY = ("scenario", "clustering")                                  # uavsec.model.<name>
+NOT_UNDER_PHYSICS = ("env", "learner", "stages", "plots", "cli", "sweep", "optimise")
+IO = ("runfiles",)
+NOT_UNDER_PLOTS = ("uavsec.env", "uavsec.learner", "uavsec.sweep.backends", "uavsec.sweep.runner",
+                   "uavsec.stages.train", "torch")
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -56,30 +56,31 @@ def offending(loaded: list[str], banned: tuple[str, ...]) -> list[str]:
 @pytest.mark.parametrize("name", PHYSICS + GEOMETRY)
 def test_physics_imports_nothing_above_it(name):
     banned = NOT_UNDER_PHYSICS + (IO if name in PHYSICS else ())
-    mods = imported_modules(PKG / f"{name}.py")
+    mods = imported_modules(PKG / "model" / f"{name}.py")
     bad = [m for m in mods if any(m == f"uavsec.{b}" or m.startswith(f"uavsec.{b}.") for b in banned)]
-    assert not bad, f"uavsec.{name} imports {bad}"
+    assert not bad, f"uavsec.model.{name} imports {bad}"
 
 
 def test_physics_loads_no_environment_learner_or_torch():
-    loaded = loaded_after("; ".join(f"import uavsec.{m}" for m in PHYSICS + GEOMETRY))
+    loaded = loaded_after("; ".join(f"import uavsec.model.{m}" for m in PHYSICS + GEOMETRY))
     assert not offending(loaded, NOT_UNDER_PLOTS + ("uavsec.plots", "uavsec.cli", "uavsec.sweep"))
 
 
 def test_plots_load_no_environment_learner_sweep_runner_or_torch():
-    loaded = loaded_after("import uavsec.plots, uavsec.plots.layout, uavsec.runs, uavsec.export, uavsec.claims")
+    loaded = loaded_after("import uavsec.plots, uavsec.plots.layout, uavsec.runfiles.runs, uavsec.runfiles.export, "
+                          "uavsec.stages.claims")
     assert not offending(loaded, NOT_UNDER_PLOTS)
 
 
 def test_figures_draw_from_a_run_folder_alone(tmp_path):
     # the committed seed-0 runs: training curves, an evaluation figure and Fig. 10 (its map from the log)
-    code = (f"from uavsec.plots import make_figures\nfrom uavsec.runs import find_runs\n"
+    code = (f"from uavsec.plots import make_figures\nfrom uavsec.runfiles.runs import find_runs\n"
             f"paths = make_figures(['fig4', 'fig9', 'fig10'], find_runs({str(ROOT / 'figures' / 'data')!r}), "
             f"{str(tmp_path)!r}, formats=('png',))")
     loaded = loaded_after(code)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig10.png", "fig4.png", "fig9.png"]
     # nothing rebuilt: no environment, learner or torch, and no scenario or clustering either
-    assert not offending(loaded, NOT_UNDER_PLOTS + ("uavsec.scenario", "uavsec.clustering", "sklearn"))
+    assert not offending(loaded, NOT_UNDER_PLOTS + ("uavsec.model.scenario", "uavsec.model.clustering", "sklearn"))
 
 
 def test_nothing_in_the_package_imports_the_cli():

@@ -15,12 +15,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uavsec.bench import learned_policy
+from uavsec.stages.bench import learned_policy
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
-from uavsec.metrics import episode_metrics, run_episode
-from uavsec.scenario import build_scenario
-from uavsec.train import train
+from uavsec.stages.metrics import episode_metrics, run_episode
+from uavsec.model.scenario import build_scenario
+from uavsec.stages.train import train
 
 SCENARIO = ['scheme="ben2"', "scenario.num_uavs=1", "scenario.num_users=2", "scenario.uav_start=[[200.0, 0.0]]",
             "scenario.uav_end=[[200.0, 0.0]]", "scenario.user_positions=[[20.0, 0.0], [20.0, 40.0]]",

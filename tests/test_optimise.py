@@ -10,12 +10,12 @@ from conftest import cli_in_process
 
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
-from uavsec.evaluate import evaluate_plan
+from uavsec.stages.evaluate import evaluate_plan
 from uavsec.optimise import OptimiseSettings, optimise_plan, plan_frame, restore, snapshot
 from uavsec.optimise.run import tour_fst
-from uavsec.plan_csv import read_plan
-from uavsec.plan_csv import write_plan_csv
-from uavsec.scenario import build_scenario
+from uavsec.stages.plan_csv import read_plan
+from uavsec.stages.plan_csv import write_plan_csv
+from uavsec.model.scenario import build_scenario
 
 # a small scenario: 4 random users, 2 D's + J, about 40 slots of energy
 SMALL = ["scenario.num_users=4", 'scenario.user_layout="random"', "scenario.layout_seed=3", "scenario.e_max=5000.0"]
@@ -103,7 +103,7 @@ def test_cli_writes_plan_report_and_evaluation(tmp_path, monkeypatch, capsys):
 def test_bench_lists_the_references_as_not_learned(tmp_path):
     import shutil
 
-    from uavsec.bench import REFERENCES, reference_rows
+    from uavsec.stages.bench import REFERENCES, reference_rows
     from uavsec.plots.bench import REFERENCE_NAMES, bench_markdown, bench_table, reference_summaries
 
     assert tuple(REFERENCES) == REFERENCE_NAMES
@@ -126,8 +126,8 @@ def test_committed_optimised_plan_passes_the_physics_checks_of_its_exported_tabl
     eqn:4.15 and eqn:4.31, and plan.csv flown again gives the logged FST."""
     from pathlib import Path
 
-    from uavsec.energy import PropulsionModel
-    from uavsec.export import episode_tables
+    from uavsec.model.energy import PropulsionModel
+    from uavsec.runfiles.export import episode_tables
 
     run = Path("figures/data/optimised")
     cfg = load_config(run / "config.toml")

@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from uavsec import channel, fairness
+from uavsec.model import channel, fairness
 from uavsec.config import load_config
-from uavsec.energy import PropulsionModel, residual_energy, return_energy_threshold
-from uavsec.kinematics import eavesdropper_position, kinematic_step, separation_violations
-from uavsec.rewards import reward_terms
+from uavsec.model.energy import PropulsionModel, residual_energy, return_energy_threshold
+from uavsec.model.kinematics import eavesdropper_position, kinematic_step, separation_violations
+from uavsec.model.rewards import reward_terms
 
 CFG = load_config(None, [])
 S = CFG.scenario

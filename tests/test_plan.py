@@ -15,10 +15,10 @@ from conftest import cli_in_process as run_cli
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.errors import InputFileError, UavsecError
-from uavsec.metrics import run_episode
-from uavsec.plan_csv import plan_policy, read_plan, write_plan_csv
-from uavsec.scenario import build_scenario
-from uavsec.tours import nearest_neighbour_order, nearest_user_tour
+from uavsec.stages.metrics import run_episode
+from uavsec.stages.plan_csv import plan_policy, read_plan, write_plan_csv
+from uavsec.model.scenario import build_scenario
+from uavsec.stages.tours import nearest_neighbour_order, nearest_user_tour
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "tour_plan.csv"
@@ -182,7 +182,7 @@ def test_tour_is_a_valid_violation_free_plan_that_returns_home(tour, tmp_path):
 
 def test_shipped_example_is_the_current_tour(tour):
     _, _, df = tour
-    stale = "examples/tour_plan.csv is stale: regenerate it as examples/README.md says (uavsec.tours.nearest_user_tour)"
+    stale = "examples/tour_plan.csv is stale: regenerate it as examples/README.md says (uavsec.stages.tours.nearest_user_tour)"
     shipped = pd.read_csv(EXAMPLE)
     assert list(shipped.columns) == list(df.columns) and len(shipped) == len(df), stale
     assert (shipped["uav"].to_numpy() == df["uav"].to_numpy()).all(), stale
@@ -214,7 +214,7 @@ def test_eval_cli_writes_log_summary_clusters_and_refuses_overwrite(tmp_path, mo
 def test_evaluate_plan_writes_clusters_and_checks_the_plan_before_writing(tmp_path):
     """evaluate_plan (what `uavsec eval --plan` calls): a bad plan or an existing log leaves the folder as
     it was; a good plan writes clusters.json beside episode.mcap and summary.json."""
-    from uavsec.evaluate import evaluate_plan
+    from uavsec.stages.evaluate import evaluate_plan
 
     cfg = load_config()
     bad = tmp_path / "bad.csv"

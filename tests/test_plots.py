@@ -18,19 +18,19 @@ import pytest
 from matplotlib.collections import PolyCollection
 from matplotlib.container import ErrorbarContainer
 
-from uavsec.clustering import save_clustering
+from uavsec.model.clustering import save_clustering
 from uavsec.config import load_config, to_toml
 from uavsec.env import SecureUavEnv, SlotRecord
 from uavsec.errors import UavsecError
-from uavsec.evaluate import evaluate_policy
-from uavsec.export import episode_tables
-from uavsec.metrics import episode_metrics, episode_summary, metric_columns, run_episode
+from uavsec.stages.evaluate import evaluate_policy
+from uavsec.runfiles.export import episode_tables
+from uavsec.stages.metrics import episode_metrics, episode_summary, metric_columns, run_episode
 from uavsec.plots import bench, episode, make_figures, plot_all, style, sweep, training
 from uavsec.plots.layout import plot_layout
-from uavsec.runs import EpisodeMap, RunData, find_runs, sweep_frame
+from uavsec.runfiles.runs import EpisodeMap, RunData, find_runs, sweep_frame
 from uavsec.plots.style import moving_average
 from uavsec.plots.training import mean_ci
-from uavsec.scenario import build_scenario
+from uavsec.model.scenario import build_scenario
 from uavsec.sweep import SWEEP_FORMAT, SWEEP_VERSION
 
 SLOTS = 25  # short episodes keep the whole file fast
@@ -122,7 +122,7 @@ def metrics_table(env: SecureUavEnv, episodes: int, seed: int) -> pd.DataFrame:
 
 def write_run(path: Path, scheme: str, seed: int = 0, episodes: int = 6, m: int = 2) -> RunData:
     """A run folder as `uavsec train` + `uavsec eval` leave it (no checkpoints); the evaluation is a
-    real episode.mcap + summary.json from uavsec.evaluate, read back through uavsec.export."""
+    real episode.mcap + summary.json from uavsec.stages.evaluate, read back through uavsec.runfiles.export."""
     env = make_env(scheme, m, seed)
     path.mkdir(parents=True)
     (path / "config.toml").write_text(to_toml(env.cfg))
@@ -227,9 +227,9 @@ def test_mean_ci_matches_hand_computed_t():
 
 
 def test_metrics_contract_matches():
-    # uavsec.runs repeats the metrics.csv columns it checks (it must not import the environment): a subset
-    from uavsec import metrics as mod
-    from uavsec import runs
+    # uavsec.runfiles.runs repeats the metrics.csv columns it checks (it must not import the environment): a subset
+    from uavsec.stages import metrics as mod
+    from uavsec.runfiles import runs
     assert runs.EPISODE_COLUMNS == mod.EPISODE_COLUMNS and set(runs.PER_AGENT) <= set(mod.PER_AGENT)
 
 
@@ -408,7 +408,7 @@ def test_episode_map_is_the_logs_header(tmp_path):
 
 
 def test_helper_tables_match_the_exporter(tmp_path):
-    """The test helper's tables equal what uavsec.export reads from a real MCAP of the same flight."""
+    """The test helper's tables equal what uavsec.runfiles.export reads from a real MCAP of the same flight."""
     env = make_env("sctpd")
     evaluate_policy(env.cfg, env.scenario, tour_policy(env, np.random.default_rng(3)), tmp_path)
     real = episode_tables(tmp_path / "episode.mcap")

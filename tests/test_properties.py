@@ -10,11 +10,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from uavsec import channel, fairness
+from uavsec.model import channel, fairness
 from uavsec.config import load_config
-from uavsec.energy import PropulsionModel, residual_energy
+from uavsec.model.energy import PropulsionModel, residual_energy
 from uavsec.env import SecureUavEnv
-from uavsec.scenario import build_scenario
+from uavsec.model.scenario import build_scenario
 
 CFG = load_config(None, [])
 CH = channel.ChannelParams.from_config(CFG.scenario)

@@ -16,7 +16,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from uavsec.config import load_config
-from uavsec.pz_env import UavSecParallelEnv
+from uavsec.env.pz_env import UavSecParallelEnv
 
 
 def make_env(*overrides: str) -> UavSecParallelEnv:

@@ -17,7 +17,7 @@ import torch
 
 from uavsec.cli.main import main
 from uavsec.config import load_config, parse_set
-from uavsec.train import train
+from uavsec.stages.train import train
 
 EXE = Path(sys.executable).with_name("uavsec")
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.hidden=[32, 32]",

@@ -62,7 +62,7 @@ def test_trial_expansion_names_and_precedence() -> None:
     cfg = spec.config_of(t)
     # grid beats --set, the profile beats --set train.episodes (as in `uavsec train`)
     assert (cfg.scheme, cfg.seed, cfg.scenario.jammer_max_power, cfg.scenario.user_layout) == ("ben2", 1, 0.3, "random")
-    from uavsec.train import PROFILES
+    from uavsec.stages.train import PROFILES
 
     assert cfg.train.episodes == PROFILES["quick"]["train"]["episodes"] == t.episodes != 7
     # --episodes beats the profile
@@ -261,7 +261,7 @@ def _run_layout_ok(run: Path) -> None:
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-trial local sweep whose first trial was interrupted after 1 of 2 episodes beforehand."""
-    from uavsec.train import train
+    from uavsec.stages.train import train
 
     out = tmp_path_factory.mktemp("sweep")
     spec = _tiny_spec()

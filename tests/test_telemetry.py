@@ -19,10 +19,10 @@ from uavsec.cli.main import main
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.errors import InputFileError
-from uavsec.metrics import run_episode
-from uavsec.plan_csv import plan_policy, read_plan
-from uavsec.scenario import build_scenario
-from uavsec.telemetry import EpisodeLogWriter, TruncatedLogWarning, read_slots
+from uavsec.stages.metrics import run_episode
+from uavsec.stages.plan_csv import plan_policy, read_plan
+from uavsec.model.scenario import build_scenario
+from uavsec.runfiles.telemetry import EpisodeLogWriter, TruncatedLogWarning, read_slots
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "tour_plan.csv"
@@ -196,9 +196,9 @@ KILL_SCRIPT = textwrap.dedent("""
     import os, signal, sys
     from uavsec.config import load_config
     from uavsec.env import SecureUavEnv
-    from uavsec.plan_csv import plan_policy, read_plan
-    from uavsec.scenario import build_scenario
-    from uavsec.telemetry import EpisodeLogWriter
+    from uavsec.stages.plan_csv import plan_policy, read_plan
+    from uavsec.model.scenario import build_scenario
+    from uavsec.runfiles.telemetry import EpisodeLogWriter
     cfg = load_config()
     plan = read_plan(sys.argv[2], cfg)
     env = SecureUavEnv(cfg, build_scenario(cfg))

@@ -11,8 +11,8 @@ from conftest import flat_tensors as flat
 from uavsec.config import load_config
 from uavsec.env import SecureUavEnv
 from uavsec.errors import UavsecError
-from uavsec.scenario import build_scenario
-from uavsec.train import load_checkpoint, train
+from uavsec.model.scenario import build_scenario
+from uavsec.stages.train import load_checkpoint, train
 
 # a short episode (about 12 slots on 2 kJ) and a small learner keep these tests fast
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
@@ -119,7 +119,7 @@ def test_cli_resume_keeps_the_runs_scheme_and_target(tmp_path: Path) -> None:
 
 def test_resume_defaults_come_from_the_stored_run(tmp_path: Path) -> None:
     """resume_defaults: the stored scheme and episode target fill what the command leaves out."""
-    from uavsec.train import resume_defaults
+    from uavsec.stages.train import resume_defaults
 
     run = tmp_path / "ben1"
     train(tiny("ben1", episodes=3), run, progress=False, stop_after=1)

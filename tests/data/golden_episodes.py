@@ -42,10 +42,10 @@ TERMS = ("energy", "return_dist", "arrival", "secrecy", "accel", "distance")
 
 
 def make_env(run: str | None, overrides: list[str]):
-    from uavsec.clustering import load_clustering
+    from uavsec.model.clustering import load_clustering
     from uavsec.config import load_config
     from uavsec.env import SecureUavEnv
-    from uavsec.scenario import build_scenario
+    from uavsec.model.scenario import build_scenario
 
     if run is None:
         cfg = load_config(None, list(overrides))
@@ -56,7 +56,7 @@ def make_env(run: str | None, overrides: list[str]):
 
 def commands(env, policy: str, seed: int) -> np.ndarray:
     """(slots, 3, A) speed, heading, power of every slot: made by flying ``env`` once (the tour reads its state)."""
-    from uavsec.tours import nearest_user_tour
+    from uavsec.stages.tours import nearest_user_tour
 
     n = env.s.max_slots
     if policy == "tour":

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..env import SecureUavEnv
-from ..kinematics import eavesdropper_position
+from ..env.core import SecureUavEnv
+from ..model.kinematics import eavesdropper_position
 from .rollout import Outcome, Tally
 
 J_SEGMENTS = 3

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..env import SecureUavEnv, SlotRecord
+from ..env.core import SecureUavEnv, SlotRecord
 
 Snapshot = dict
 

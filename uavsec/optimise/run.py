@@ -1,8 +1,8 @@
 """The ``uavsec optimise`` stage: optimise, write the plan, fly it like any plan, compare with the tours.
 
-OUT/ receives ``plan.csv`` (the plan, columns of :mod:`uavsec.plan_csv`), ``optimise.json`` (budget,
+OUT/ receives ``plan.csv`` (the plan, columns of :mod:`uavsec.stages.plan_csv`), ``optimise.json`` (budget,
 FST after each stage, rollouts, run time, the scripted tours' FST and the margin over them),
-``config.toml``, ``clusters.json`` and, from :func:`uavsec.evaluate.evaluate_plan` on the written
+``config.toml``, ``clusters.json`` and, from :func:`uavsec.stages.evaluate.evaluate_plan` on the written
 CSV, ``episode.mcap`` and ``summary.json`` -- the same files as ``uavsec eval --plan``.
 """
 from __future__ import annotations
@@ -12,10 +12,10 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ..atomic import check_folder, write_text_atomic
+from ..runfiles.atomic import check_folder, write_text_atomic
 from ..config import Config, config_from_dict, to_dict, to_toml
 from ..errors import UavsecError
-from ..scenario import Scenario, build_scenario
+from ..model.scenario import Scenario, build_scenario
 from .search import BUDGETS, OptimiseResult, optimise_plan, plan_frame
 
 PLAN_NAME, REPORT_NAME = "plan.csv", "optimise.json"
@@ -40,11 +40,11 @@ def _with_scheme(cfg: Config, scheme: str) -> Config:
 
 
 def tour_fst(cfg: Config, scenario: Scenario) -> float:
-    """FST (eqn:4.21) of the nearest-user tour of :mod:`uavsec.tours` on this scenario."""
-    from ..env import SecureUavEnv
-    from ..metrics import run_episode
-    from ..plan_csv import Plan, plan_agents, plan_policy
-    from ..tours import nearest_user_tour
+    """FST (eqn:4.21) of the nearest-user tour of :mod:`uavsec.stages.tours` on this scenario."""
+    from ..env.core import SecureUavEnv
+    from ..stages.metrics import run_episode
+    from ..stages.plan_csv import Plan, plan_agents, plan_policy
+    from ..stages.tours import nearest_user_tour
 
     df = nearest_user_tour(cfg, scenario)
     agents, _ = plan_agents(cfg)
@@ -77,9 +77,9 @@ def report(cfg: Config, budget: str, result: OptimiseResult, refs: dict[str, flo
 def optimise_run(cfg: Config, out_dir: str | Path, *, budget: str = "default", force: bool = False,
                  progress: bool = True) -> dict[str, Any]:
     """Optimise the plan of ``cfg``'s scenario into ``out_dir``; returns the report."""
-    from ..clustering import save_clustering
-    from ..evaluate import evaluate_plan
-    from ..plan_csv import write_plan_csv
+    from ..model.clustering import save_clustering
+    from ..stages.evaluate import evaluate_plan
+    from ..stages.plan_csv import write_plan_csv
 
     if budget not in BUDGETS:
         raise UavsecError(f"budget {budget!r}: choose one of {', '.join(BUDGETS)}")

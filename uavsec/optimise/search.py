@@ -23,9 +23,9 @@ from typing import Any, Callable
 import numpy as np
 
 from ..config import Config
-from ..env import SecureUavEnv
-from ..tours import nearest_neighbour_order
-from ..scenario import Scenario
+from ..env.core import SecureUavEnv
+from ..stages.tours import nearest_neighbour_order
+from ..model.scenario import Scenario
 from .controller import J_SEGMENTS, Block, blocks_of, decode, fly_schedule
 from .rollout import Outcome, Tally, fly_commands, restore, snapshot
 

@@ -1,7 +1,7 @@
 """The paper's figures (Section IV, Figs. 3-10), the benchmark comparison and sweep figures.
 
 Everything here is drawn from what a run saved (``metrics.csv``, the evaluation's
-``episode.mcap`` through :mod:`uavsec.export`, ``summary.json``, ``clusters.json``),
+``episode.mcap`` through :mod:`uavsec.runfiles.export`, ``summary.json``, ``clusters.json``),
 never from in-memory training state. Figure functions take plain data (pandas
 DataFrames / dicts) and return a :class:`~uavsec.plots.style.Drawn` (the matplotlib
 ``Figure`` and the files written); :mod:`uavsec.plots.runs` finds and loads runs.
@@ -15,10 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from ..energy import PropulsionModel
+from ..model.energy import PropulsionModel
 from ..config import SCHEMES
 from ..errors import UavsecError
-from ..runs import RunSet, sweep_frame
+from ..runfiles.runs import RunSet, sweep_frame
 from . import bench as bench_mod
 from . import episode, training
 from .sweep import sweep_figures

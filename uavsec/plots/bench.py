@@ -3,7 +3,7 @@ and Ben2 from each evaluation's ``summary.json``, as grouped bars and as CSV/Mar
 
 Several seeds of a scheme: the mean and the half-width of the 95% Student-t interval.
 Reference rows (``learned`` = 0: the scripted tours and the optimised plan of ``uavsec
-optimise``, see :data:`uavsec.bench.REFERENCES`) follow the learned schemes, hatched and grey.
+optimise``, see :data:`uavsec.stages.bench.REFERENCES`) follow the learned schemes, hatched and grey.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ..atomic import read_json, write_text_atomic
+from ..runfiles.atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 from .style import (FORMATS, PAGE_IN, Drawn, finish, new_figure, order_schemes, panel_title, scheme_color,
                     scheme_label, style)
@@ -24,7 +24,7 @@ BENCH_METRICS = (("fst_mbit", "FST (Mbit)", "{:.1f}"),
                  ("avg_fairness", "Mean fairness index", "{:.3f}"))
 EXTRA = (("energy_left_j", "Energy left, mean over UAVs (J)", "{:.0f}"),
          ("arrived", "UAVs arrived (fraction)", "{:.2f}"))
-REFERENCE_NAMES = ("tour", "tour_ben2", "optimised")  # the folders of uavsec.bench.REFERENCES, in its order
+REFERENCE_NAMES = ("tour", "tour_ben2", "optimised")  # the folders of uavsec.stages.bench.REFERENCES, in its order
 REFERENCE_LABELS = {"tour": "Tour*", "tour_ben2": "Tour w/o J*", "optimised": "Optimised*"}
 REFERENCE_COLORS = {"tour": "#bdbdbd", "tour_ben2": "#e0e0e0", "optimised": "#636363"}
 
@@ -126,7 +126,7 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
 def bench(summaries: Mapping[str, Sequence[dict]], out_dir: str | Path, *,
           formats: Sequence[str] = FORMATS, references: Mapping[str, dict] | None = None) -> Drawn:
     """``bench.<fmt>``, ``bench.csv`` and ``bench.md`` in ``out_dir``; the paths are in ``Drawn.paths``.
-    ``references``: ``summary.json`` of not-learned plans (:func:`uavsec.bench.reference_summaries`)."""
+    ``references``: ``summary.json`` of not-learned plans (:func:`uavsec.stages.bench.reference_summaries`)."""
     out_dir = Path(out_dir)
     table = bench_table(summaries, references)
     drawn = bench_figure(table, out_dir / "bench", formats=formats)

@@ -1,8 +1,8 @@
 """Per-slot figures of one evaluation episode: Figs. 7, 8, 9, 10(a), 10(b) and the whole Fig. 10.
 
-Inputs are the exporter's tables (``uavsec.export.episode_tables``): ``uav_slots`` (one row
+Inputs are the exporter's tables (``uavsec.runfiles.export.episode_tables``): ``uav_slots`` (one row
 per slot, 0 = start, per node D1..DM, J, E) and ``user_slots`` (one row per slot from 1 per
-user), and the map of the episode (:class:`uavsec.runs.EpisodeMap`, from the same log's
+user), and the map of the episode (:class:`uavsec.runfiles.runs.EpisodeMap`, from the same log's
 header). Works for any M and without J (Ben2).
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.patches import Rectangle
 
-from ..runs import EpisodeMap
+from ..runfiles.runs import EpisodeMap
 from .layout import draw_stars, draw_users
 from .style import (COLUMN_IN, EVE_COLOR, FORMATS, PAGE_IN, Drawn, agent_color, finish, new_figure, panel_title,
                     style)

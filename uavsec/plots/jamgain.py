@@ -3,7 +3,7 @@
 For one slot, the D positions, powers and schedule are taken from the episode log; J is put at
 every point of a grid with every power of a grid in [0, P_J^max] (C9), and the sum over the D's of
 the scheduled user's secrecy rate [R_{m,u} - R_{m,E}]^+ (eqn:4.9 - eqn:4.11) is recomputed with
-the per-equation functions of :mod:`uavsec.channel`. The map shows, per point, the best power's
+the per-equation functions of :mod:`uavsec.model.channel`. The map shows, per point, the best power's
 change against a silent J (p_J = 0, so the change is >= 0: the best power may be 0). Points
 closer than D = 50 m to E or to a D (C3) are not allowed for J and are left out of the best.
 
@@ -21,8 +21,8 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from ..atomic import write_text_atomic
-from ..channel import ChannelParams, a2a_gain, a2g_gain, interference_limited_rate
+from ..runfiles.atomic import write_text_atomic
+from ..model.channel import ChannelParams, a2a_gain, a2g_gain, interference_limited_rate
 from ..config import Config, load_config
 from ..errors import InputFileError
 from .style import COLUMN_IN, EVE_COLOR, FORMATS, JAMMER_COLOR, Drawn, agent_color, finish, new_figure, \
@@ -130,7 +130,7 @@ def resolve_episode(path: str | Path) -> tuple[Path, Config]:
 
 
 def slot_states(uav: pd.DataFrame, user: pd.DataFrame) -> dict[int, SlotState]:
-    """Per logged slot (from 1) the :class:`SlotState` of the episode tables of :mod:`uavsec.export`."""
+    """Per logged slot (from 1) the :class:`SlotState` of the episode tables of :mod:`uavsec.runfiles.export`."""
     names = sorted(user["user"].unique(), key=lambda u: int(u[1:]))
     index = {u: k for k, u in enumerate(names)}
     first = user[user["slot"] == user["slot"].min()].set_index("user").loc[names]
@@ -232,7 +232,7 @@ def jamgain(episode: str | Path, out_dir: str | Path, slot: int | None = None, *
 
     ``slot`` defaults to the slot where the best J would add the most.
     """
-    from ..export import episode_tables  # noqa: PLC0415
+    from ..runfiles.export import episode_tables  # noqa: PLC0415
 
     mcap, cfg = resolve_episode(episode)
     tables = episode_tables(mcap)

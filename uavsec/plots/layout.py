@@ -11,9 +11,9 @@ from matplotlib.axes import Axes
 from .style import COLUMN_IN, EVE_COLOR, FORMATS, agent_color, finish, new_figure, style
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..clustering import Clustering
-    from ..runs import EpisodeMap
-    from ..scenario import Scenario
+    from ..model.clustering import Clustering
+    from ..runfiles.runs import EpisodeMap
+    from ..model.scenario import Scenario
 
 
 def draw_users(ax: Axes, clustering: "Clustering | EpisodeMap", label: bool = True) -> None:

@@ -14,7 +14,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..atomic import read_json, write_text_atomic
+from ..runfiles.atomic import read_json, write_text_atomic
 from ..config import config_from_dict
 from ..errors import ConfigError, UavsecError
 from .spec import EVAL_METRICS
@@ -81,8 +81,8 @@ def run_trial(task: dict) -> dict:
         import torch  # noqa: PLC0415
 
         torch.set_num_threads(int(task.get("threads", 1)))
-        from ..bench import evaluate_run  # noqa: PLC0415
-        from ..train import train  # noqa: PLC0415
+        from ..stages.bench import evaluate_run  # noqa: PLC0415
+        from ..stages.train import train  # noqa: PLC0415
 
         started, cpu = time.time(), time.process_time()  # imports excluded (seconds on a busy machine)
         cfg = config_from_dict(tomllib.loads(task["config_toml"]))

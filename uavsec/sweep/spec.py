@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 from ..config import PROFILES, SCHEMES, Config, load_config, parse_set, toml_value
 from ..errors import ConfigError
-from ..runs import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F401 (the sweep.json reader lives in runs)
+from ..runfiles.runs import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F401 (the sweep.json reader lives in runs)
 STATUSES = ("pending", "running", "done", "failed")
 TRAIN_METRICS = ("fst_mbit", "avg_cum_secrecy_mbit", "avg_fairness", "avg_speed")  # metrics.csv columns
 EVAL_METRICS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")                   # eval/summary.json keys

@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from .. import __version__
-from ..atomic import write_text_atomic
+from ..runfiles.atomic import write_text_atomic
 from ..errors import InputFileError, UavsecError
-from ..runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
+from ..runfiles.runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
 
 

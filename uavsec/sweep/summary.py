@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..atomic import read_json, write_text_atomic
+from ..runfiles.atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 from .spec import EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
 from .store import read_sweep_file

@@ -1,7 +1,7 @@
 """The reproduction check: the paper's eight claims of Section IV recomputed from metrics tables.
 
 Input: ``scheme -> [metrics.csv table of each seed]`` (columns of
-:func:`uavsec.metrics.metric_columns`). Several seeds are averaged episode by episode (over
+:func:`uavsec.stages.metrics.metric_columns`). Several seeds are averaged episode by episode (over
 the episodes every seed has) before anything else. "Last 10%" / "first 10%" are the last /
 first ceil(0.1 * episodes) episodes (at least one). Claims 4-8 are judged on one scheme
 (SCTPD, as the paper's Figs. 4-6 and 10), the others on all three schemes.
@@ -41,7 +41,7 @@ from typing import Iterator, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from .config import SCHEMES
+from ..config import SCHEMES
 
 LAST_FRACTION = 0.1
 WELL_ABOVE = 0.1

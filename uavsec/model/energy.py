@@ -7,7 +7,7 @@ from functools import cached_property
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .config import ScenarioConfig
+from ..config import ScenarioConfig
 
 
 @dataclass(frozen=True)

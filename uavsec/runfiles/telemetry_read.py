@@ -1,8 +1,8 @@
-"""Reading the per-slot episode log (MCAP) that :mod:`uavsec.telemetry` writes.
+"""Reading the per-slot episode log (MCAP) that :mod:`uavsec.runfiles.telemetry` writes.
 
 Reading imports neither the environment nor the writer, so figures, ``uavsec
 export`` and the claims check can read a run's ``eval/episode.mcap`` without
-loading the simulator. Topics and messages: see :mod:`uavsec.telemetry`.
+loading the simulator. Topics and messages: see :mod:`uavsec.runfiles.telemetry`.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from .errors import InputFileError
+from ..errors import InputFileError
 
 TOPIC_META, TOPIC_SLOT, TOPIC_SCENE = "/uavsec/meta", "/uavsec/slot", "/uavsec/scene"
 PARTIAL_SUFFIX = ".partial"

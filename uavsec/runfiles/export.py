@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from .atomic import atomic_path, check_folder
-from .errors import UavsecError
+from ..errors import UavsecError
 from .telemetry_read import read_slots
 
 UAV_COLUMNS = ("slot", "uav", "x", "y", "speed", "heading", "power_w", "energy_j", "accel_violation",

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clustering import Clustering, kmeans_clustering
-from .config import Config
+from ..config import Config
 
 
 @dataclass

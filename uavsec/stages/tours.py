@@ -10,7 +10,7 @@ stand-off distance, jamming at P_J^max. Every command keeps |a| below a_max
 The plan is produced by flying the controller through :class:`SecureUavEnv`
 (the controller reads the environment's state, the plan records its
 commands), so replaying the CSV reproduces the same flight. ``uavsec reproduce`` writes it
-(``tour_plan.csv``) and flies it; :func:`uavsec.plan_csv.write_plan_csv` writes any plan table.
+(``tour_plan.csv``) and flies it; :func:`uavsec.stages.plan_csv.write_plan_csv` writes any plan table.
 """
 from __future__ import annotations
 
@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .config import Config
-from .energy import return_energy_threshold
-from .env import SecureUavEnv
-from .kinematics import eavesdropper_position
+from ..config import Config
+from ..model.energy import return_energy_threshold
+from ..env.core import SecureUavEnv
+from ..model.kinematics import eavesdropper_position
 from .plan_csv import COLUMNS
-from .scenario import Scenario, build_scenario
+from ..model.scenario import Scenario, build_scenario
 
 
 @dataclass(frozen=True)

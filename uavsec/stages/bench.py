@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import read_json, write_text_atomic
-from .config import SCHEMES
-from .env import SecureUavEnv
-from .errors import InputFileError
+from ..runfiles.atomic import read_json, write_text_atomic
+from ..config import SCHEMES
+from ..env.core import SecureUavEnv
+from ..errors import InputFileError
 from .evaluate import evaluate_policy
 from .metrics import Controller
-from .runs import (RunFiles, default_run_dir, eval_is_current, load_policy, load_run_config,  # noqa: F401
+from ..runfiles.runs import (RunFiles, default_run_dir, eval_is_current, load_policy, load_run_config,  # noqa: F401
                    load_run_scenario)
 
 # reference rows (not learned): folder under the runs folder -> scheme whose run config the tour flies
@@ -94,7 +94,7 @@ def bench_tables(rows: list[dict]) -> tuple[str, str]:
 
 def fly_tour(runs_dir: str | Path, name: str) -> dict:
     """Fly the nearest-user tour of the ``REFERENCES[name]`` run's configuration into RUNS/name."""
-    from .clustering import save_clustering
+    from ..model.clustering import save_clustering
     from .evaluate import evaluate_plan
     from .plan_csv import write_plan_csv
     from .tours import nearest_user_tour

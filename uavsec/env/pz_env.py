@@ -27,10 +27,10 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .config import Config
-from .env import SecureUavEnv, SlotRecord
-from .errors import UavsecError
-from .scenario import Scenario, build_scenario
+from ..config import Config
+from .core import SecureUavEnv, SlotRecord
+from ..errors import UavsecError
+from ..model.scenario import Scenario, build_scenario
 
 ACTION_DIM = 3  # lambda of speed, heading, power
 

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import RewardConfig
+from ..config import RewardConfig
 
 
 @dataclass

@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .config import ScenarioConfig
+from ..config import ScenarioConfig
 
 C_LIGHT = 3e8
 MIN_DISTANCE_M = 1.0  # numerical guard of model.md sec. 4

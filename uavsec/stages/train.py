@@ -1,7 +1,7 @@
 """Training stage: MADDPG (SCTPD, Ben1, Ben2) on the environment, resumable bit-for-bit.
 
 A run directory holds ``config.toml`` (resolved configuration), ``clusters.json``,
-``metrics.csv`` (one row per episode, :func:`uavsec.metrics.metric_columns`),
+``metrics.csv`` (one row per episode, :func:`uavsec.stages.metrics.metric_columns`),
 ``checkpoint.pt`` (everything needed to continue: networks, targets, optimisers,
 replay buffer, RNG states, episode counter, metrics so far) and, at the end,
 ``policy.pt`` (actors only, what evaluation loads).
@@ -25,16 +25,16 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from . import __version__
-from .atomic import atomic_path, write_text_atomic
-from .clustering import save_clustering
-from .config import PROFILES, Config, apply_profile, to_toml, with_overrides
-from .env import ACT_DIM, NUM_SCALARS, SecureUavEnv
-from .errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
-from .learner import MADDPG, ReplayBuffer, resolve_precision
+from .. import __version__
+from ..runfiles.atomic import atomic_path, write_text_atomic
+from ..model.clustering import save_clustering
+from ..config import PROFILES, Config, apply_profile, to_toml, with_overrides
+from ..env.core import ACT_DIM, NUM_SCALARS, SecureUavEnv
+from ..errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
+from ..learner import MADDPG, ReplayBuffer, resolve_precision
 from .metrics import episode_metrics, metric_columns
-from .runs import RunFiles, default_run_dir, load_run_config, load_run_scenario  # noqa: F401 (re-exported)
-from .scenario import Scenario, build_scenario
+from ..runfiles.runs import RunFiles, default_run_dir, load_run_config, load_run_scenario  # noqa: F401 (re-exported)
+from ..model.scenario import Scenario, build_scenario
 
 CHECKPOINT_VERSION = 2  # 2: autograd networks, warm-up, saturation column
 SATURATED = 0.999  # |lambda| above this counts as a saturated actor output (metrics.csv saturation_*)
@@ -73,7 +73,7 @@ def load_checkpoint(path: Path) -> dict:
     """Load a checkpoint without executing code from it (``weights_only=True``)."""
     if not path.exists():
         raise InputFileError(f"{path}: no checkpoint to resume from")
-    from .learner.maddpg import safe_torch_load
+    from ..learner.maddpg import safe_torch_load
     state = safe_torch_load(path, "checkpoint")
     if not isinstance(state, dict) or state.get("format") != "uavsec-checkpoint":
         raise InputFileError(f"{path}: not a uavsec checkpoint")

@@ -14,8 +14,8 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from .errors import UavsecError
-from .runs import RunData, find_runs
+from ..errors import UavsecError
+from ..runfiles.runs import RunData, find_runs
 
 COLUMNS = ("row", "seeds", "train_fst_mbit", "train_fst_per_seed", "arrival_rate", "saturation",
            "eval_fst_mbit", "eval_fst_per_seed", "eval_arrived")

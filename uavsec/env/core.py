@@ -6,12 +6,12 @@ uses Q[n] and the powers of slot n. A UAV whose energy reaches <= 0 has
 finished: it stays where it is, transmits nothing and earns no more reward.
 
 :class:`SecureUavEnv` is the array-level core used by the learner and the
-evaluators; :mod:`uavsec.pz_env` wraps it in PettingZoo's ``ParallelEnv`` API.
+evaluators; :mod:`uavsec.env.pz_env` wraps it in PettingZoo's ``ParallelEnv`` API.
 
 ``step`` is the paper's slot, written as calls of the per-equation functions of
-:mod:`uavsec.kinematics` (eqn:1 - eqn:3), :mod:`uavsec.energy` (eqn:4.14 - eqn:4.15,
-eqn:4.29), :mod:`uavsec.channel` (eqn:4 - eqn:4.11), :mod:`uavsec.fairness`
-(eqn:4.17 - eqn:4.21) and :mod:`uavsec.rewards` (eqn:4.27 - eqn:4.35), each over
+:mod:`uavsec.model.kinematics` (eqn:1 - eqn:3), :mod:`uavsec.model.energy` (eqn:4.14 - eqn:4.15,
+eqn:4.29), :mod:`uavsec.model.channel` (eqn:4 - eqn:4.11), :mod:`uavsec.model.fairness`
+(eqn:4.17 - eqn:4.21) and :mod:`uavsec.model.rewards` (eqn:4.27 - eqn:4.35), each over
 all UAVs and users at once. ``tests/test_env.py`` checks whole episodes against
 an independent scalar re-implementation (``reference_episode``) and against
 golden episodes stored in ``tests/data/``.
@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import channel, fairness, kinematics
-from .config import Config
-from .energy import PropulsionModel, energy_after_slot, return_energy_threshold
-from .rewards import RewardTerms, reward_terms
-from .scenario import Scenario
+from ..model import channel, fairness, kinematics
+from ..config import Config
+from ..model.energy import PropulsionModel, energy_after_slot, return_energy_threshold
+from ..model.rewards import RewardTerms, reward_terms
+from ..model.scenario import Scenario
 
 NUM_SCALARS = 3  # distance to end, speed, energy: the dimension-expanded inputs (model.md sec. 8)
 ACT_DIM = 3      # speed, heading, power: the lambda of every agent (eqn:4.26)
@@ -177,7 +177,7 @@ class SecureUavEnv:
 
         Moves (:meth:`_move`: eqn:1, eqn:2, eqn:4.14, eqn:4.15), serves (:meth:`_serve`: eqn:4 - eqn:4.21),
         then judges the slot: return threshold (eqn:4.28, eqn:4.29), arrival (eqn:4.31), separation
-        (eqn:3) and the reward r_i[n] (eqn:4.27 - eqn:4.35, :func:`uavsec.rewards.reward_terms`).
+        (eqn:3) and the reward r_i[n] (eqn:4.27 - eqn:4.35, :func:`uavsec.model.rewards.reward_terms`).
         """
         s = self.s
         n = self.slot = self.slot + 1

@@ -1,6 +1,6 @@
 """Evaluation: fly one episode, stream it into ``episode.mcap``, write ``summary.json``.
 
-:func:`evaluate_policy` is general (any :data:`~uavsec.metrics.Controller`, obs -> (speed,
+:func:`evaluate_policy` is general (any :data:`~uavsec.stages.metrics.Controller`, obs -> (speed,
 heading, power): a plan, a trained actor, a heuristic); :func:`evaluate_plan` flies a plan CSV.
 """
 from __future__ import annotations
@@ -9,16 +9,16 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .clustering import Clustering, save_clustering
-from .config import Config
-from .atomic import check_folder, write_text_atomic
-from .env import SecureUavEnv
-from .errors import UavsecError
+from ..model.clustering import Clustering, save_clustering
+from ..config import Config
+from ..runfiles.atomic import check_folder, write_text_atomic
+from ..env.core import SecureUavEnv
+from ..errors import UavsecError
 from .metrics import Controller, episode_summary, run_episode
 from .plan_csv import Plan, plan_policy, read_plan
-from .runs import MCAP_NAME, SUMMARY_NAME
-from .scenario import Scenario, build_scenario
-from .telemetry import EpisodeLogWriter
+from ..runfiles.runs import MCAP_NAME, SUMMARY_NAME
+from ..model.scenario import Scenario, build_scenario
+from ..runfiles.telemetry import EpisodeLogWriter
 
 CLUSTERS_NAME = "clusters.json"  # the scenario an evaluation flew, beside its log
 
@@ -39,7 +39,7 @@ def evaluate_policy(cfg: Config, scenario: Scenario, policy: Controller, out_dir
                     max_slots: int | None = None, force: bool = False,
                     extra: dict[str, Any] | None = None, limit_name: str = "max_slots") -> dict:
     """Fly one episode of ``policy``, logging every slot to ``out_dir/episode.mcap`` (slot 0 included),
-    and write ``out_dir/summary.json`` (:func:`uavsec.metrics.episode_summary` plus ``extra``, and
+    and write ``out_dir/summary.json`` (:func:`uavsec.stages.metrics.episode_summary` plus ``extra``, and
     ``ended_by``: "energy" when every UAV ran out, else ``limit_name``, i.e. ``max_slots`` was reached).
 
     The log is written as ``episode.mcap.partial`` and renamed when the episode ends, so a killed

@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .atomic import atomic_path
-from .config import Config
-from .errors import InputFileError, UavsecError
+from ..runfiles.atomic import atomic_path
+from ..config import Config
+from ..errors import InputFileError, UavsecError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -210,7 +210,7 @@ def write_plan_csv(df: "pd.DataFrame", path: str | Path) -> Path:
 class PlanPolicy:
     """A policy (obs -> speed, heading, power) that replays a plan: slot n uses plan row n.
 
-    It counts its calls, which matches :func:`uavsec.metrics.run_episode` (one call per
+    It counts its calls, which matches :func:`uavsec.stages.metrics.run_episode` (one call per
     slot after ``reset``); call :meth:`reset` before flying the plan a second time.
     Fly it with ``run_episode(env, policy, max_slots=plan.num_slots)``.
     """

@@ -1,4 +1,4 @@
-"""The per-slot episode log (model.md sec. 12) as MCAP: the writer (the reader is :mod:`uavsec.telemetry_read`).
+"""The per-slot episode log (model.md sec. 12) as MCAP: the writer (the reader is :mod:`uavsec.runfiles.telemetry_read`).
 
 Topics (JSON messages, jsonschema schemas; ``log_time`` = simulation time,
 slot n -> n * delta_t seconds):
@@ -27,7 +27,7 @@ target and renames it on a clean :meth:`~EpisodeLogWriter.close`. It flushes a
 complete chunk every ``flush_every`` slots, so a killed evaluation leaves a
 ``.partial`` file that :func:`read_slots` still reads up to its last flushed
 chunk (with a warning). ``read_slots`` and ``TruncatedLogWarning`` are
-re-exported here from :mod:`uavsec.telemetry_read`. After an exception inside ``with`` the file is
+re-exported here from :mod:`uavsec.runfiles.telemetry_read`. After an exception inside ``with`` the file is
 finished (readable, indexed) but keeps the ``.partial`` name.
 """
 from __future__ import annotations
@@ -41,15 +41,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from . import __version__
-from .config import to_toml
-from .errors import UavsecError
-from .kinematics import separation_violations
+from .. import __version__
+from ..config import to_toml
+from ..errors import UavsecError
+from ..model.kinematics import separation_violations
 from .telemetry_read import (LOG_FORMAT, PARTIAL_SUFFIX, TOPIC_META, TOPIC_SCENE, TOPIC_SLOT,  # noqa: F401
                              TruncatedLogWarning, read_slots)
 
 if TYPE_CHECKING:  # pragma: no cover (type names only: writing a log needs the caller's environment)
-    from .env import SecureUavEnv, SlotRecord
+    from ..env.core import SecureUavEnv, SlotRecord
 
 FRAME_ID = "uavsec"
 

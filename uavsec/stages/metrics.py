@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from .env import SecureUavEnv, SlotRecord
+from ..env.core import SecureUavEnv, SlotRecord
 
 # what flies an episode: observations (A, obs_dim) -> commanded (speed, heading, power), each (A,)
 # (not :class:`uavsec.learner.Policy`, the exported actor networks)

@@ -13,7 +13,7 @@ from typing import Callable
 import pandas as pd
 
 from .bench import eval_is_current, evaluate_all, evaluate_run
-from .config import SCHEMES, Config, to_toml
+from ..config import SCHEMES, Config, to_toml
 from .train import RunFiles, apply_profile, default_run_dir, resolve_run_config, train
 
 
@@ -29,7 +29,7 @@ class ReproduceResult:
 
 def scheme_config(base: Config, scheme: str) -> Config:
     """The base configuration with ``scheme`` set (a fresh copy)."""
-    from .config import config_from_dict, to_dict
+    from ..config import config_from_dict, to_dict
 
     data = to_dict(base)
     data["scheme"] = scheme
@@ -58,8 +58,8 @@ def scripted_baseline(cfg: Config, out_dir: Path, figures_dir: Path) -> dict:
     """Cluster stage + the nearest-user tour of this scenario as a scripted reference (eqn-free baseline)."""
     from .evaluate import evaluate_plan
     from .plan_csv import write_plan_csv
-    from .plots.layout import plot_layout
-    from .scenario import build_scenario
+    from ..plots.layout import plot_layout
+    from ..model.scenario import build_scenario
     from .tours import nearest_user_tour
 
     scenario = build_scenario(cfg)
@@ -91,7 +91,7 @@ def reproduce(base: Config, *, profile: str | None = "quick", runs_dir: str | Pa
         runs[scheme] = run
     bench_dir = evaluate_all(runs_dir)
     from .claims import claims_report
-    from .plots import plot_all
+    from ..plots import plot_all
 
     figures = plot_all(runs, Path(figures_dir))
     claims = claims_report({s: {base.seed: pd.read_csv(RunFiles(r).metrics)} for s, r in runs.items()})
@@ -103,9 +103,9 @@ def reproduce_seeds(seeds: int, *, profile: str | None, overrides: tuple[str, ..
                     figures_dir: str | Path = "figures", progress: bool = True) -> ReproduceResult:
     """Several seeds per scheme: a resumable sweep in RUNS/reproduce-seeds, figures with 95% bands."""
     from .claims import claims_report
-    from .plots import make_figures
-    from .runs import find_runs
-    from .sweep import SweepSpec, run_sweep
+    from ..plots import make_figures
+    from ..runfiles.runs import find_runs
+    from ..sweep import SweepSpec, run_sweep
 
     sweep_dir = Path(runs_dir) / "reproduce-seeds"
     spec = SweepSpec.build(list(SCHEMES), list(range(seeds)), overrides=overrides, config_path=config_path,

@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
-from .errors import InputFileError, UavsecError
+from ..errors import InputFileError, UavsecError
 
 
 def _umask() -> int:

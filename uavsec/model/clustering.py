@@ -9,8 +9,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from sklearn.cluster import KMeans
 
-from .atomic import read_json, write_text_atomic
-from .errors import InputFileError
+from ..runfiles.atomic import read_json, write_text_atomic
+from ..errors import InputFileError
 
 
 @dataclass

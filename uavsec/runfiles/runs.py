@@ -18,7 +18,7 @@ Layouts understood by :func:`find_runs`:
   use one grid point: the grid of the first done trial (or, for a scheme that lacks
   it, that scheme's first grid point); the sweep figure uses every trial.
 
-Per-slot data come only from the evaluation's MCAP (:func:`uavsec.export.episode_tables`),
+Per-slot data come only from the evaluation's MCAP (:func:`uavsec.runfiles.export.episode_tables`),
 and the map of the episode (users, clusters, end points) from that log's header.
 """
 from __future__ import annotations
@@ -34,18 +34,18 @@ import numpy as np
 import pandas as pd
 
 from .atomic import read_json
-from .config import SCHEMES, Config, config_from_dict, load_config
-from .errors import ConfigError, InputFileError, UavsecError
+from ..config import SCHEMES, Config, config_from_dict, load_config
+from ..errors import ConfigError, InputFileError, UavsecError
 from .export import UAV_COLUMNS, USER_COLUMNS, episode_tables
 from .telemetry_read import read_slots
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .scenario import Scenario
+    from ..model.scenario import Scenario
 
 EVAL_DIR, MCAP_NAME, SUMMARY_NAME = "eval", "episode.mcap", "summary.json"
 SWEEP_FILE = "sweep.json"
 SWEEP_FORMAT, SWEEP_VERSION = "uavsec-sweep", 1
-# the metrics.csv contract (uavsec.metrics.EPISODE_COLUMNS / PER_AGENT), repeated here so that reading
+# the metrics.csv contract (uavsec.stages.metrics.EPISODE_COLUMNS / PER_AGENT), repeated here so that reading
 # runs does not import the environment
 EPISODE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
                    "total_secrecy_mbit", "avg_speed")
@@ -108,15 +108,15 @@ def load_run_config(run_dir: str | Path) -> Config:
 
 def load_run_scenario(run_dir: str | Path, cfg: Config) -> "Scenario":
     """The scenario of a run, with the clustering it trained on (imports scikit-learn when called)."""
-    from .clustering import load_clustering  # noqa: PLC0415 (scikit-learn: only for who flies the run again)
-    from .scenario import build_scenario  # noqa: PLC0415
+    from ..model.clustering import load_clustering  # noqa: PLC0415 (scikit-learn: only for who flies the run again)
+    from ..model.scenario import build_scenario  # noqa: PLC0415
 
     return build_scenario(cfg, load_clustering(RunFiles(Path(run_dir)).clusters))
 
 
 def load_policy(path: str | Path) -> Any:
     """The actors saved in ``policy.pt`` (:func:`uavsec.learner.load_policy`); imports torch when called."""
-    from .learner import load_policy as load_actors  # noqa: PLC0415 (torch: only for who acts)
+    from ..learner import load_policy as load_actors  # noqa: PLC0415 (torch: only for who acts)
 
     return load_actors(path)
 
@@ -145,7 +145,7 @@ def display(path: Path) -> str:
 
 
 def read_metrics(path: Path, agents: Sequence[str]) -> pd.DataFrame:
-    """``metrics.csv`` checked for the columns the figures need (``uavsec.metrics.metric_columns``)."""
+    """``metrics.csv`` checked for the columns the figures need (``uavsec.stages.metrics.metric_columns``)."""
     try:
         df = pd.read_csv(path)
     except FileNotFoundError:
@@ -157,7 +157,7 @@ def read_metrics(path: Path, agents: Sequence[str]) -> pd.DataFrame:
     if missing:
         more = " ..." if len(missing) > 4 else ""
         raise InputFileError(f"{path}: missing column(s) {', '.join(missing[:4])}{more} "
-                             "(expected the columns of uavsec.metrics.metric_columns)")
+                             "(expected the columns of uavsec.stages.metrics.metric_columns)")
     if df.empty:
         raise InputFileError(f"{path}: has no episodes yet")
     bad = [c for c in need if not pd.api.types.is_numeric_dtype(df[c]) and not df[c].isna().all()]
