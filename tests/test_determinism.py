@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import flat_tensors as tensors
 from mcap.reader import make_reader
 
 from uavsec.stages.bench import evaluate_run
@@ -40,16 +41,6 @@ def trained_and_evaluated(root: Path, scheme: str, seed: int) -> Path:
     run = train(cfg(scheme, seed), root / f"{scheme}-{seed}", progress=False)
     evaluate_run(run, scheme=scheme)
     return run
-
-
-def tensors(state: object) -> list[torch.Tensor]:
-    if isinstance(state, torch.Tensor):
-        return [state]
-    if isinstance(state, dict):
-        return [t for k in sorted(state, key=str) for t in tensors(state[k])]
-    if isinstance(state, (list, tuple)):
-        return [t for v in state for t in tensors(v)]
-    return []
 
 
 @pytest.mark.parametrize("scheme", ["sctpd", "ben1", "ben2"])
