@@ -73,14 +73,18 @@ def _check_refused(res_code: int, err: str, name: str, marker: Path) -> None:
     assert not marker.exists(), "the crafted pickle ran code"
 
 
+def _tampered_copy(run: Path, tmp_path: Path, name: str, kind: str) -> tuple[Path, Path, dict]:
+    """A copy of ``run`` whose ``name`` is a crafted pickle: (copy, marker the pickle would create, snapshot)."""
+    target, marker = tmp_path / "run", tmp_path / "marker"
+    shutil.copytree(run, target)
+    crafted(target / name, marker, kind)
+    return target, marker, snapshot(target)
+
+
 @pytest.mark.parametrize("kind", ["torch_zip", "torch_legacy"])
 def test_crafted_checkpoint_rejected_by_resume(kind: str, run: Path, tmp_path: Path) -> None:
-    target = tmp_path / "run"
-    shutil.copytree(run, target)
-    marker = tmp_path / "marker"
-    crafted(target / "checkpoint.pt", marker, kind)
+    target, marker, before = _tampered_copy(run, tmp_path, "checkpoint.pt", kind)
     sets = [a for s in TINY for a in ("--set", s)]
-    before = snapshot(target)
     res = subprocess.run([str(EXE), "train", "--quiet", "--resume", "--episodes", "4", *sets, "--out", str(target)],
                          capture_output=True, text=True, env=cli_env(), timeout=120)
     _check_refused(res.returncode, res.stderr, "checkpoint.pt", marker)
@@ -89,11 +93,7 @@ def test_crafted_checkpoint_rejected_by_resume(kind: str, run: Path, tmp_path: P
 
 @pytest.mark.parametrize("kind", ["torch_zip", "torch_legacy"])
 def test_crafted_policy_rejected_by_eval_bench(kind: str, run: Path, tmp_path: Path) -> None:
-    target = tmp_path / "run"
-    shutil.copytree(run, target)
-    marker = tmp_path / "marker"
-    crafted(target / "policy.pt", marker, kind)
-    before = snapshot(target)
+    target, marker, before = _tampered_copy(run, tmp_path, "policy.pt", kind)
     res = subprocess.run([str(EXE), "eval", "--bench", "sctpd", "--run", str(target)], capture_output=True,
                          text=True, env=cli_env(), timeout=120)
     _check_refused(res.returncode, res.stderr, "policy.pt", marker)
