@@ -4,7 +4,7 @@ Everything here is drawn from what a run saved (``metrics.csv``, the evaluation'
 ``episode.mcap`` through :mod:`uavsec.runfiles.export`, ``summary.json``, ``clusters.json``),
 never from in-memory training state. Figure functions take plain data (pandas
 DataFrames / dicts) and return a :class:`~uavsec.plots.style.Drawn` (the matplotlib
-``Figure`` and the files written); :mod:`uavsec.plots.runs` finds and loads runs.
+``Figure`` and the files written); :mod:`uavsec.runfiles.runs` finds and loads runs.
 
 Modules: ``style`` (IEEE sizes, saving), ``training`` (Figs. 3-6, 10c), ``episode``
 (Figs. 7-9, 10a, 10b, 10), ``bench`` (benchmark bars + table), ``sweep`` (metric vs

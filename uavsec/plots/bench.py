@@ -3,7 +3,7 @@ and Ben2 from each evaluation's ``summary.json``, as grouped bars and as CSV/Mar
 
 Several seeds of a scheme: the mean and the half-width of the 95% Student-t interval.
 Reference rows (``learned`` = 0: the scripted tours and the optimised plan of ``uavsec
-optimise``, see :data:`uavsec.stages.bench.REFERENCES`) follow the learned schemes, hatched and grey.
+optimise``, see :data:`uavsec.runfiles.runs.REFERENCES`) follow the learned schemes, hatched and grey.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import pandas as pd
 
 from ..runfiles.atomic import read_json, write_text_atomic
 from ..errors import InputFileError
+from ..runfiles.runs import REFERENCES
 from .style import (FORMATS, PAGE_IN, Drawn, finish, new_figure, order_schemes, panel_title, scheme_color,
                     scheme_label, style)
 from .training import mean_ci
@@ -24,7 +25,7 @@ BENCH_METRICS = (("fst_mbit", "FST (Mbit)", "{:.1f}"),
                  ("avg_fairness", "Mean fairness index", "{:.3f}"))
 EXTRA = (("energy_left_j", "Energy left, mean over UAVs (J)", "{:.0f}"),
          ("arrived", "UAVs arrived (fraction)", "{:.2f}"))
-REFERENCE_NAMES = ("tour", "tour_ben2", "optimised")  # the folders of uavsec.stages.bench.REFERENCES, in its order
+REFERENCE_NAMES = tuple(REFERENCES)  # their folders, in the table's order
 REFERENCE_LABELS = {"tour": "Tour*", "tour_ben2": "Tour w/o J*", "optimised": "Optimised*"}
 REFERENCE_COLORS = {"tour": "#bdbdbd", "tour_ben2": "#e0e0e0", "optimised": "#636363"}
 

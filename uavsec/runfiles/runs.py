@@ -45,11 +45,16 @@ if TYPE_CHECKING:  # pragma: no cover
 EVAL_DIR, MCAP_NAME, SUMMARY_NAME = "eval", "episode.mcap", "summary.json"
 SWEEP_FILE = "sweep.json"
 SWEEP_FORMAT, SWEEP_VERSION = "uavsec-sweep", 1
-# the metrics.csv contract (uavsec.stages.metrics.EPISODE_COLUMNS / PER_AGENT), repeated here so that reading
-# runs does not import the environment
+# the metrics.csv contract: what uavsec.stages.metrics writes and what readers check. saturation_* came later,
+# so runs trained before it still read (their saturation figure says the column is missing).
 EPISODE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
                    "total_secrecy_mbit", "avg_speed")
-PER_AGENT = ("actor_loss", "critic_loss", "accel_violation", "distance_violation", "arrived", "energy_left")
+PER_AGENT = ("actor_loss", "critic_loss", "saturation", "accel_violation", "distance_violation", "arrived",
+             "energy_left")
+OPTIONAL_PER_AGENT = ("saturation",)
+# reference rows of the benchmark (not learned): folder under a runs folder -> scheme whose run config a
+# tour flies (None: written by `uavsec optimise`)
+REFERENCES = {"tour": "sctpd", "tour_ben2": "ben2", "optimised": None}
 FINAL_METRICS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")
 LAST_FRACTION = 0.1  # "final" training metrics = mean of the last 10% of episodes
 
@@ -152,7 +157,7 @@ def read_metrics(path: Path, agents: Sequence[str]) -> pd.DataFrame:
         raise InputFileError(f"{path}: not found") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise InputFileError(f"{path}: not a readable CSV ({exc.__class__.__name__})") from None
-    need = list(EPISODE_COLUMNS) + [f"{p}_{a}" for a in agents for p in PER_AGENT]
+    need = list(EPISODE_COLUMNS) + [f"{p}_{a}" for a in agents for p in PER_AGENT if p not in OPTIONAL_PER_AGENT]
     missing = [c for c in need if c not in df.columns]
     if missing:
         more = " ..." if len(missing) > 4 else ""

@@ -23,11 +23,9 @@ from ..env.core import SecureUavEnv
 from ..errors import InputFileError
 from .evaluate import evaluate_policy
 from .metrics import Controller
-from ..runfiles.runs import (RunFiles, default_run_dir, eval_is_current, load_policy, load_run_config,  # noqa: F401
-                   load_run_scenario)
+from ..runfiles.runs import (REFERENCES, RunFiles, default_run_dir, eval_is_current, load_policy,  # noqa: F401
+                             load_run_config, load_run_scenario)
 
-# reference rows (not learned): folder under the runs folder -> scheme whose run config the tour flies
-REFERENCES = {"tour": "sctpd", "tour_ben2": "ben2", "optimised": None}
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
 

@@ -1,7 +1,7 @@
 """Episode metrics of model.md sec. 11 (Figs. 3-6, 10c) and the evaluation summary.
 
-The column names here are the contract of ``metrics.csv``, ``summary.json`` and
-the figures.
+The column names of ``metrics.csv`` are defined once, in :mod:`uavsec.runfiles.runs`
+(``EPISODE_COLUMNS``, ``PER_AGENT``), beside the code that reads them back.
 """
 from __future__ import annotations
 
@@ -10,14 +10,12 @@ from typing import Callable
 import numpy as np
 
 from ..env.core import SecureUavEnv, SlotRecord
+from ..runfiles.runs import EPISODE_COLUMNS, PER_AGENT  # the metrics.csv contract, defined with its readers
 
 # what flies an episode: observations (A, obs_dim) -> commanded (speed, heading, power), each (A,)
 # (not :class:`uavsec.learner.Policy`, the exported actor networks)
 Controller = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
-PER_AGENT = ("actor_loss", "critic_loss", "saturation", "accel_violation", "distance_violation", "arrived", "energy_left")
-EPISODE_COLUMNS = ("episode", "slots", "avg_cum_reward", "avg_cum_secrecy_mbit", "avg_fairness", "fst_mbit",
-                   "total_secrecy_mbit", "avg_speed")
 
 
 def metric_columns(agents: list[str]) -> list[str]:
