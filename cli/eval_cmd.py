@@ -67,7 +67,7 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
 
 def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | None, force: bool) -> None:
     from uavsec.stages.bench import evaluate_all, evaluate_run
-    from uavsec.stages.train import default_run_dir
+    from uavsec.runfiles.runs import default_run_dir
 
     if bench == "all":
         if run_dir is not None:

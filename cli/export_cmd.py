@@ -28,7 +28,7 @@ def command(mcap_file: str, fmt: str, out_dir: str) -> None:
     flushed chunk, with a warning.
     """
     from uavsec.runfiles.export import export_tables
-    from uavsec.runfiles.telemetry import TruncatedLogWarning
+    from uavsec.runfiles.telemetry_read import TruncatedLogWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TruncatedLogWarning)

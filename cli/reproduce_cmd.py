@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from uavsec.stages.train import PROFILES
+from uavsec.config import PROFILES
 
 from .common import config_options, echo_path, resolve_config
 

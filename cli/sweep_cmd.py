@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from uavsec.errors import UavsecError
-from uavsec.stages.train import PROFILES
+from uavsec.config import PROFILES
 
 from .common import config_options, echo_path, precision_option
 

@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import click
 
-from uavsec.config import SCHEMES, parse_set, with_overrides
-from uavsec.stages.train import PROFILES, apply_profile, default_run_dir, resume_defaults, train
+from uavsec.config import PROFILES, SCHEMES, apply_profile, parse_set, with_overrides
+from uavsec.runfiles.runs import default_run_dir
+from uavsec.stages.train import resume_defaults, train
 
 from .common import config_options, echo_path, precision_option, resolve_config
 

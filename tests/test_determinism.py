@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from uavsec.stages.bench import evaluate_run
 from uavsec.config import load_config
 from uavsec.stages.evaluate import evaluate_plan
-from uavsec.runfiles.telemetry import read_slots
+from uavsec.runfiles.telemetry_read import read_slots
 from uavsec.stages.train import load_checkpoint, train
 
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",

@@ -31,7 +31,7 @@ import uavsec.env.core
 from uavsec.config import load_config
 from uavsec.errors import TrainingDiverged
 from uavsec.runfiles.export import episode_tables
-from uavsec.runfiles.telemetry import TruncatedLogWarning
+from uavsec.runfiles.telemetry_read import TruncatedLogWarning
 from uavsec.stages.train import load_checkpoint, train
 
 TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",

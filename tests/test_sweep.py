@@ -62,7 +62,7 @@ def test_trial_expansion_names_and_precedence() -> None:
     cfg = spec.config_of(t)
     # grid beats --set, the profile beats --set train.episodes (as in `uavsec train`)
     assert (cfg.scheme, cfg.seed, cfg.scenario.jammer_max_power, cfg.scenario.user_layout) == ("ben2", 1, 0.3, "random")
-    from uavsec.stages.train import PROFILES
+    from uavsec.config import PROFILES
 
     assert cfg.train.episodes == PROFILES["quick"]["train"]["episodes"] == t.episodes != 7
     # --episodes beats the profile

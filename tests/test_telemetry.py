@@ -22,7 +22,8 @@ from uavsec.errors import InputFileError
 from uavsec.stages.metrics import run_episode
 from uavsec.stages.plan_csv import plan_policy, read_plan
 from uavsec.model.scenario import build_scenario
-from uavsec.runfiles.telemetry import EpisodeLogWriter, TruncatedLogWarning, read_slots
+from uavsec.runfiles.telemetry import EpisodeLogWriter
+from uavsec.runfiles.telemetry_read import TruncatedLogWarning, read_slots
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "tour_plan.csv"

@@ -104,7 +104,7 @@ class SecureUavEnv:
     def __init__(self, cfg: Config, scenario: Scenario):
         s = cfg.scenario
         self.cfg, self.scenario = cfg, scenario
-        self.s, self.k = s, cfg.rewards
+        self.s, self.rewards = s, cfg.rewards
         self.num_d = scenario.num_uavs
         self.has_jammer = cfg.has_jammer
         self.fair = cfg.fair_scheduling
@@ -193,7 +193,7 @@ class SecureUavEnv:
         nodes = np.vstack((motion.pos, eve))
         close = kinematics.separation_violations(nodes, np.append(acting, True), s.min_distance)[:-1]  # eqn:3
         throughput = service.fst if self.fair else service.secrecy_throughput
-        terms = reward_terms(self.k, motion.prop_power, s.slot_s, returning, self.dist_end - dist, dist, finished,
+        terms = reward_terms(self.rewards, motion.prop_power, s.slot_s, returning, self.dist_end - dist, dist, finished,
                              arrived, throughput, motion.accel_violation, close)
         reward = np.where(acting, terms.total(), 0.0)                                      # eqn:4.35
         self.pos, self.speed, self.energy, self.eve_pos = motion.pos, motion.speed, motion.energy, eve

@@ -103,9 +103,9 @@ class MADDPG:
                  train: TrainConfig | None = None, seed: int = 0, device: str | torch.device | None = None) -> None:
         t = train if train is not None else TrainConfig()
         self.cfg = t
-        self.precision = resolve_precision(t.precision, device if device is not None else t.device)[0]
         self.num_agents, self.obs_dim, self.act_dim, self.num_scalars = num_agents, obs_dim, act_dim, num_scalars
         self.device = torch.device(device if device is not None else t.device)
+        self.precision = resolve_precision(t.precision, self.device)[0]   # train() has resolved it already
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ConfigError(f"train.device: {self.device} requested, but this torch build sees no CUDA device")
         self.hidden, self.expand_dims = list(t.hidden), list(t.expand_dims)

@@ -45,8 +45,7 @@ from .. import __version__
 from ..config import to_toml
 from ..errors import UavsecError
 from ..model.kinematics import separation_violations
-from .telemetry_read import (LOG_FORMAT, PARTIAL_SUFFIX, TOPIC_META, TOPIC_SCENE, TOPIC_SLOT,  # noqa: F401
-                             TruncatedLogWarning, read_slots)
+from .telemetry_read import LOG_FORMAT, PARTIAL_SUFFIX, TOPIC_META, TOPIC_SCENE, TOPIC_SLOT
 
 if TYPE_CHECKING:  # pragma: no cover (type names only: writing a log needs the caller's environment)
     from ..env.core import SecureUavEnv, SlotRecord

@@ -13,8 +13,9 @@ from typing import Callable
 import pandas as pd
 
 from .bench import eval_is_current, evaluate_all, evaluate_run
-from ..config import SCHEMES, Config, to_toml
-from .train import RunFiles, apply_profile, default_run_dir, resolve_run_config, train
+from ..config import SCHEMES, Config, apply_profile, to_toml
+from ..runfiles.runs import RunFiles, default_run_dir
+from .train import resolve_run_config, train
 
 
 @dataclass

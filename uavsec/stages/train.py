@@ -8,7 +8,8 @@ replay buffer, RNG states, episode counter, metrics so far) and, at the end,
 
 Checkpoints are taken at episode boundaries, so a resumed run replays exactly
 the episodes after the last checkpoint and ends with the same metrics and
-weights as an uninterrupted one (same seed, same machine, same thread count).
+weights as an uninterrupted one (same seed, same machine, same thread count, same
+``train.precision``; the resolved precision is what ``config.toml`` records).
 """
 from __future__ import annotations
 
@@ -28,12 +29,12 @@ import torch
 from .. import __version__
 from ..runfiles.atomic import atomic_path, write_text_atomic
 from ..model.clustering import save_clustering
-from ..config import PROFILES, Config, apply_profile, to_toml, with_overrides
+from ..config import Config, to_toml, with_overrides
 from ..env.core import ACT_DIM, NUM_SCALARS, SecureUavEnv
 from ..errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
-from ..learner import MADDPG, ReplayBuffer, resolve_precision
+from ..learner import MADDPG, ReplayBuffer, resolve_precision, safe_torch_load
 from .metrics import episode_metrics, metric_columns
-from ..runfiles.runs import RunFiles, default_run_dir, load_run_config, load_run_scenario  # noqa: F401 (re-exported)
+from ..runfiles.runs import RunFiles, load_run_config, load_run_scenario
 from ..model.scenario import Scenario, build_scenario
 
 CHECKPOINT_VERSION = 2  # 2: autograd networks, warm-up, saturation column
@@ -73,7 +74,6 @@ def load_checkpoint(path: Path) -> dict:
     """Load a checkpoint without executing code from it (``weights_only=True``)."""
     if not path.exists():
         raise InputFileError(f"{path}: no checkpoint to resume from")
-    from ..learner.maddpg import safe_torch_load
     state = safe_torch_load(path, "checkpoint")
     if not isinstance(state, dict) or state.get("format") != "uavsec-checkpoint":
         raise InputFileError(f"{path}: not a uavsec checkpoint")
@@ -117,33 +117,39 @@ def _episodes_logged(metrics: Path) -> int:
     return max(len(metrics.read_text().splitlines()) - 1, 0) if metrics.exists() else 0
 
 
+def _reopen_run_dir(cfg: Config, files: RunFiles, notify: Callable[[str], None]) -> tuple[Config, bool]:
+    """``--resume``: the run's own config (to the episode target given now) and whether a checkpoint continues it.
+
+    A run killed before its first checkpoint has nothing to lose, so it starts over from its
+    ``config.toml``; one with trained work but no checkpoint (a ``policy.pt``, or at least
+    ``checkpoint_every`` logged episodes) is refused rather than wiped.
+    """
+    has_checkpoint = files.checkpoint.exists()
+    if not has_checkpoint and not files.config.exists():
+        raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
+    run_cfg = load_run_config(files.root)
+    if run_cfg.scheme != cfg.scheme:
+        raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
+    run_cfg = with_overrides(run_cfg, {"train": {"episodes": cfg.train.episodes}})  # resuming may extend a run
+    if has_checkpoint:
+        return run_cfg, True
+    logged = _episodes_logged(files.metrics)
+    if files.policy.exists() or logged >= run_cfg.train.checkpoint_every:
+        raise InputFileError(f"{files.checkpoint}: missing, so the {logged} trained episode(s) in {files.root} "
+                             "cannot be continued; --force starts the run over")
+    notify(f"note: {files.root} stopped before its first checkpoint; starting it again from its config.toml")
+    shutil.rmtree(files.root)
+    files.root.mkdir(parents=True)
+    return run_cfg, False
+
+
 def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
                      notify: Callable[[str], None]) -> tuple[Config, bool]:
     """Create or reopen the run directory; returns (config to use, whether a checkpoint is resumed)."""
+    if resume:
+        return _reopen_run_dir(cfg, files, notify)
     exists = files.config.exists() or files.metrics.exists() or files.checkpoint.exists()
-    if resume and not files.checkpoint.exists():
-        if not files.config.exists():
-            raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
-        run_cfg = load_run_config(files.root)
-        if run_cfg.scheme != cfg.scheme:
-            raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
-        logged = _episodes_logged(files.metrics)
-        if files.policy.exists() or logged >= run_cfg.train.checkpoint_every:  # trained work without its state
-            raise InputFileError(f"{files.checkpoint}: missing, so the {logged} trained episode(s) in {files.root} "
-                                 "cannot be continued; --force starts the run over")
-        # killed before its first checkpoint: nothing to lose, so start over with the run's own config
-        run_cfg = with_overrides(run_cfg, {"train": {"episodes": cfg.train.episodes}})
-        notify(f"note: {files.root} stopped before its first checkpoint; starting it again from its config.toml")
-        shutil.rmtree(files.root)
-        files.root.mkdir(parents=True)
-        return run_cfg, False
-    if resume and files.checkpoint.exists():
-        run_cfg = load_run_config(files.root)
-        if run_cfg.scheme != cfg.scheme:
-            raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
-        run_cfg = with_overrides(run_cfg, {"train": {"episodes": cfg.train.episodes}})  # resuming may extend a run
-        return run_cfg, True
-    if exists and not resume and not force:
+    if exists and not force:
         raise UavsecError(f"{files.root}: a run already exists; pass --resume to continue it or --force to replace it")
     if force and files.root.exists():
         shutil.rmtree(files.root)
@@ -218,8 +224,7 @@ class _EpisodeFlight:
 
 
 def _fly_training_episode(env: SecureUavEnv, agent: MADDPG, buffer: ReplayBuffer, reward_scale: float,
-                          pause_at: tuple[int, int] | None, episode: int, pause_marker: Path | None,
-                          interrupt: "_GracefulInterrupt") -> _EpisodeFlight:
+                          episode: int, pause: "_TestPause") -> _EpisodeFlight:
     """One episode of Algorithm 1 (alg:algorithm1): act with exploration noise (uniform while warming
     up), step the environment, store the transition, update every agent when due."""
     obs = env.reset()
@@ -232,8 +237,7 @@ def _fly_training_episode(env: SecureUavEnv, agent: MADDPG, buffer: ReplayBuffer
         flight.saturated += (np.abs(actor_out) > SATURATED).mean(1) * rec.acting
         flight.records.append(rec)
         obs = next_obs
-        if pause_at == (episode, env.slot):
-            _hold_for_test(pause_marker, interrupt)
+        pause.at(episode, env.slot)
     return flight
 
 
@@ -277,11 +281,10 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     total = cfg.train.episodes
     bar = _progress_bar(total, start, f"{cfg.scheme} [{cfg.train.precision}]", progress)
     done_this_call, last_saved = 0, start
-    pause_at, pause_marker = _test_pause_point()
     with _GracefulInterrupt() as interrupt:
+        pause = _TestPause.from_environment(interrupt)
         for episode in range(start + 1, total + 1):
-            flight = _fly_training_episode(env, agent, buffer, cfg.rewards.reward_scale, pause_at, episode,
-                                           pause_marker, interrupt)
+            flight = _fly_training_episode(env, agent, buffer, cfg.rewards.reward_scale, episode, pause)
             row = _episode_row(env, episode, flight, agent.pop_losses())
             _check_finite(row, flight.updated, files, cfg, last_saved)
             rows.append(row)
@@ -303,26 +306,36 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     return files.root
 
 
-def _test_pause_point() -> tuple[tuple[int, int] | None, Path | None]:
+@dataclass(frozen=True)
+class _TestPause:
     """The crash tests' hook, read here only: ``UAVSEC_TEST_PAUSE=EPISODE:SLOT`` holds training after
     that slot and creates ``UAVSEC_TEST_PAUSE_MARKER``, so a test interrupts a real run at a known
     point on any machine, however fast or slow."""
-    raw, marker = os.environ.get("UAVSEC_TEST_PAUSE"), os.environ.get("UAVSEC_TEST_PAUSE_MARKER")
-    if not raw:
-        return None, None
-    try:
-        episode, slot = (int(x) for x in raw.split(":"))
-    except ValueError:
-        raise ConfigError(f"UAVSEC_TEST_PAUSE: expected EPISODE:SLOT, got {raw!r}") from None
-    return (episode, slot), Path(marker) if marker else None
 
+    point: tuple[int, int] | None
+    marker: Path | None
+    interrupt: _GracefulInterrupt
 
-def _hold_for_test(marker: Path | None, interrupt: "_GracefulInterrupt") -> None:
-    """Announce the pause through ``marker``, then wait for a signal (SIGKILL ends us, SIGINT resumes)."""
-    if marker is not None:
-        marker.touch()
-    while not interrupt.requested:
-        time.sleep(0.01)
+    @classmethod
+    def from_environment(cls, interrupt: _GracefulInterrupt) -> "_TestPause":
+        raw, marker = os.environ.get("UAVSEC_TEST_PAUSE"), os.environ.get("UAVSEC_TEST_PAUSE_MARKER")
+        if not raw:
+            return cls(None, None, interrupt)
+        try:
+            episode, slot = (int(x) for x in raw.split(":"))
+        except ValueError:
+            raise ConfigError(f"UAVSEC_TEST_PAUSE: expected EPISODE:SLOT, got {raw!r}") from None
+        return cls((episode, slot), Path(marker) if marker else None, interrupt)
+
+    def at(self, episode: int, slot: int) -> None:
+        """At the chosen slot: announce the pause through the marker, then wait for a signal
+        (SIGKILL ends the process; SIGINT asks for the graceful stop and training goes on to it)."""
+        if self.point != (episode, slot):
+            return
+        if self.marker is not None:
+            self.marker.touch()
+        while not self.interrupt.requested:
+            time.sleep(0.01)
 
 
 def _progress_bar(total: int, start: int, label: str, enabled: bool) -> Any:
