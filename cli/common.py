@@ -6,7 +6,7 @@ from typing import Any, Callable
 import click
 from click.core import ParameterSource
 
-from uavsec.config import SCHEMES, Config, load_config, parse_set, read_toml, with_overrides
+from uavsec.config import PROFILES, SCHEMES, Config, load_config, parse_set, read_toml, with_overrides
 from uavsec.errors import UavsecError
 
 
@@ -45,6 +45,18 @@ def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed:
     given = _given_top_level(config_path, overrides) if any(_defaulted(k) for k in fixed) else set()
     fixed = {k: v for k, v in fixed.items() if v is not None and not (_defaulted(k) and k in given)}
     return with_overrides(load_config(config_path, list(overrides)), fixed)  # values passed as values
+
+
+def _describe(profile: str) -> str:
+    """'quick = episodes=150, hidden=(64, 64), ...' from :data:`uavsec.config.PROFILES` itself."""
+    return f"{profile} = " + ", ".join(f"{k}={v}" for table in PROFILES[profile].values() for k, v in table.items())
+
+
+def profile_option(default: str | None = None) -> Callable[[Callable], Callable]:
+    """``--profile quick|paper``: named training settings, described from ``PROFILES`` so the help cannot drift."""
+    tail = f" [default: {default}]" if default else " Default: the config's own settings (train.episodes = 1000)."
+    text = "; ".join(_describe(p) for p in PROFILES) + " (quick: minutes, a smoke test; paper: hours)." + tail
+    return click.option("--profile", type=click.Choice(list(PROFILES)), default=default, help=text)
 
 
 PRECISION_HELP = ("Matrix products in fp32, bf16 (bfloat16 autocast; float32 weights, losses, Adam and buffer) "

@@ -3,15 +3,12 @@ from __future__ import annotations
 
 import click
 
-from uavsec.config import PROFILES
 
-from .common import config_options, echo_path, resolve_config
+from .common import config_options, echo_path, profile_option, resolve_config
 
 
 @click.command("reproduce")
-@click.option("--profile", type=click.Choice(list(PROFILES)), default="quick", show_default=True,
-              help=f"quick = {PROFILES['quick']['train']['episodes']} episodes per scheme (minutes); "
-                   "paper = 1000 episodes per scheme (hours).")
+@profile_option("quick")
 @config_options
 @click.option("--runs-dir", default="runs", show_default=True, help="Where the three runs go (runs/<scheme>/).")
 @click.option("--figures-dir", default=None,

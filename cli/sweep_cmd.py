@@ -8,9 +8,9 @@ from pathlib import Path
 import click
 
 from uavsec.errors import UavsecError
-from uavsec.config import PROFILES
+from uavsec.config import toml_value
 
-from .common import config_options, echo_path, precision_option
+from .common import config_options, echo_path, precision_option, profile_option
 
 
 @click.command("sweep")
@@ -19,9 +19,7 @@ from .common import config_options, echo_path, precision_option
 @click.option("--grid", "grid", multiple=True, metavar="KEY=V1,V2,...",
               help="Scan one config field, e.g. --grid scenario.jammer_max_power=0.1,0.3,0.5 (repeatable: "
                    "the cartesian product; values read as TOML).")
-@click.option("--profile", type=click.Choice(list(PROFILES)), default=None,
-              help=f"quick = {PROFILES['quick']['train']['episodes']} episodes per trial, paper = "
-                   f"{PROFILES['paper']['train']['episodes']}. Default: the config's train.episodes.")
+@profile_option()
 @click.option("--episodes", type=int, default=None, help="Training episodes per trial (overrides the profile).")
 @config_options
 @click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True,
@@ -61,7 +59,7 @@ def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profi
         _print_summary(sw, Path(summary_dir))
         return
     out = Path(out_dir)
-    overrides += (f'train.precision="{precision}"',) if precision else ()
+    overrides += (f"train.precision={toml_value(precision)}",) if precision else ()
     spec = sweep_spec(out, schemes=schemes, seeds=seeds, grid=grid, overrides=overrides, config_path=config_path,
                       profile=profile, episodes=episodes, force=force)
     n = len(spec.trials())

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import click
 
-from uavsec.config import PROFILES, SCHEMES, apply_profile, parse_set, with_overrides
+from uavsec.config import SCHEMES, apply_profile, parse_set, with_overrides
 from uavsec.runfiles.runs import default_run_dir
 from uavsec.stages.train import resume_defaults, train
 
-from .common import config_options, echo_path, precision_option, resolve_config
+from .common import config_options, echo_path, precision_option, profile_option, resolve_config
 
 SCHEME = click.Choice(SCHEMES)
 
@@ -19,9 +19,7 @@ SCHEME = click.Choice(SCHEMES)
 @click.option("--episodes", type=int, default=None, help="Training episodes (overrides the profile).")
 @click.option("--seed", type=int, default=None,
               help="Seed of clustering, networks, noise and replay (default: the config's seed, 0).")
-@click.option("--profile", type=click.Choice(list(PROFILES)), default=None,
-              help=f"quick = {PROFILES['quick']['train']['episodes']} episodes (minutes), paper = 1000 episodes (hours). "
-                   "Default: the config's train.episodes (1000).")
+@profile_option()
 @config_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Run directory (default runs/<scheme>/, where eval and plot look).")

@@ -50,7 +50,9 @@ def ablation_table(rows: Mapping[str, str | Path], scheme: str = "sctpd", last: 
             raise UavsecError(f"ablation row {label}: no finished {scheme} trial in {folder}")
         per = {r.seed: run_numbers(r, last, until) for r in runset.require(scheme)}
         seeds = sorted(per)
-        col = lambda k: [per[s][k] for s in seeds]  # noqa: E731
+
+        def col(key: str) -> list[float]:
+            return [per[s][key] for s in seeds]
         lines.append({"row": label, "seeds": ",".join(map(str, seeds)),
                       "train_fst_mbit": np.mean(col("train_fst")),
                       "train_fst_per_seed": " / ".join(f"{v:.0f}" for v in col("train_fst")),
