@@ -171,6 +171,9 @@ def test_summary_and_aggregate_files_from_hand_made_runs(tmp_path: Path) -> None
     res = run_cli("sweep", "--summary", str(tmp_path))
     assert res.returncode == 0, res.stderr
     assert "2 of 3 trial(s) done" in res.stdout and "105.0 +- " in res.stdout
+    # every trial's progress, also the unfinished one's episodes (read from its metrics.csv)
+    progress = {line.split()[0]: line.split()[1:3] for line in res.stdout.splitlines()[1:4]}
+    assert progress[summary[2]["trial"]] == [summary[2]["status"], "1"], res.stdout
     assert (tmp_path / "summary.csv").exists()
 
 

@@ -64,6 +64,7 @@ from .summary import (  # noqa: F401
     aggregate,
     aggregate_table,
     read_metrics_rows,
+    progress_table,
     summarize,
     t_quantile_975,
     trial_summary,

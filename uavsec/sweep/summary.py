@@ -123,17 +123,27 @@ def _fmt(v: Any, nd: int = 1) -> str:
     return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
 
 
+def _aligned(head: Sequence[str], lines: Sequence[Sequence[str]]) -> list[str]:
+    """Header and rows as left-aligned columns."""
+    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in (head, *lines)]
+
+
 def trial_table(trials: Sequence[Trial]) -> str:
     """Plain-text table: one line per trial with status, episodes, times and the evaluation's numbers."""
     head = ("trial", "status", "episodes", "train_s", "eval FST", "eval secrecy", "eval fairness")
     lines = [[t.name, t.status, f"{t.episodes_done}/{t.episodes}", _fmt(float(t.train_s), 0),
               _fmt(t.eval.get("fst_mbit")), _fmt(t.eval.get("total_secrecy_mbit")),
               _fmt(t.eval.get("avg_fairness"), 3)] for t in trials]
-    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
-    text = ["  ".join(h.ljust(w) for h, w in zip(head, widths))]
-    text += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in lines]
-    text += [f"  {t.name}: {t.error}" for t in trials if t.error]
-    return "\n".join(text)
+    return "\n".join(_aligned(head, lines) + [f"  {t.name}: {t.error}" for t in trials if t.error])
+
+
+def progress_table(rows: Sequence[dict]) -> str:
+    """Plain-text table of :func:`summarize`'s rows: episodes written so far (metrics.csv), also of running trials."""
+    head = ("trial", "status", "episodes", "train FST (last 10%)", "eval FST")
+    lines = [[str(r["trial"]), str(r["status"]), str(r["episodes"]), _fmt(r.get("train_fst_mbit")),
+              _fmt(r.get("eval_fst_mbit"))] for r in rows]
+    return "\n".join(_aligned(head, lines))
 
 
 def aggregate_table(agg: Sequence[dict], grid_keys: Sequence[str]) -> str:
@@ -146,6 +156,4 @@ def aggregate_table(agg: Sequence[dict], grid_keys: Sequence[str]) -> str:
 
     lines = [[str(r["scheme"]), *(str(r[k]) for k in grid_keys), str(r["n"]), pm(r, "eval_fst_mbit", 1),
               pm(r, "eval_total_secrecy_mbit", 1), pm(r, "eval_avg_fairness", 3)] for r in agg]
-    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
-    return "\n".join(["  ".join(h.ljust(w) for h, w in zip(head, widths))]
-                     + ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in lines])
+    return "\n".join(_aligned(head, lines))
