@@ -92,6 +92,26 @@ def test_spec_round_trip_and_difference() -> None:
     assert "seeds: 0 here vs 0,1" in sw.SweepSpec.build("sctpd,ben2", "0").difference(sw.SweepSpec.build("sctpd,ben2", "0-1"))
 
 
+def test_more_seeds_or_schemes_extend_a_stored_sweep(tmp_path: Path) -> None:
+    stored = sw.SweepSpec.build("sctpd", "0-1", overrides=TINY, episodes=2)
+    assert sw.SweepSpec.build("sctpd,ben1", "0-2", overrides=TINY, episodes=2).extends(stored)
+    assert stored.extends(stored)
+    assert not sw.SweepSpec.build("sctpd", "0", overrides=TINY, episodes=2).extends(stored)       # fewer seeds
+    assert not sw.SweepSpec.build("sctpd", "0-2", overrides=TINY, episodes=3).extends(stored)     # other episodes
+    assert not sw.SweepSpec.build("sctpd", "0-2", overrides=TINY[:-1], episodes=2).extends(stored)  # other --set
+    t0 = stored.trials()[0]
+    _touch(tmp_path / t0.name / "policy.pt", 1000.0)
+    _touch(tmp_path / t0.name / "eval/summary.json", 2000.0)
+    _touch(tmp_path / t0.name / "eval/episode.mcap", 2000.0)
+    t0.attempts = 1
+    sw.write_sweep_file(tmp_path, stored, [t0, *stored.trials()[1:]], {})
+    got = _prepare_dir(tmp_path, sw.SweepSpec.build("sctpd", "0-2", overrides=TINY, episodes=2), force=False)
+    assert [(t.name, t.status, t.attempts) for t in got] == [("sctpd-s0", "done", 1), ("sctpd-s1", "pending", 0),
+                                                             ("sctpd-s2", "pending", 0)]
+    with pytest.raises(UavsecError, match=r"seeds: 0 here vs 0,1 in sweep.json.*more seeds or schemes extend it"):
+        _prepare_dir(tmp_path, sw.SweepSpec.build("sctpd", "0", overrides=TINY, episodes=2), force=False)
+
+
 def test_sweep_spec_continues_the_stored_sweep_unless_told_otherwise(tmp_path: Path) -> None:
     """sweep_spec (what `uavsec sweep` calls): `--out DIR` alone continues DIR's sweep; any option that
     defines a sweep, or --force, builds one from the options (default: all three schemes, seed 0)."""

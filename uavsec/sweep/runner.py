@@ -64,10 +64,11 @@ def _prepare_dir(out: Path, spec: SweepSpec, force: bool) -> list[Trial]:
             (out / f).unlink(missing_ok=True)
     elif (out / SWEEP_FILE).exists():
         data = read_sweep_file(out)
-        diff = spec.difference(load_spec(out))
+        stored = load_spec(out)
+        diff = None if spec.extends(stored) else spec.difference(stored)
         if diff:
-            raise UavsecError(f"{out}: holds a different sweep ({diff}); repeat its command, "
-                              f"use another --out, or pass --force to start it over")
+            raise UavsecError(f"{out}: holds a different sweep ({diff}); repeat its command (more seeds or "
+                              f"schemes extend it), use another --out, or pass --force to start it over")
         old = {str(r.get("name")): r for r in data["trials"] if isinstance(r, dict)}
     elif out.is_dir() and any(p.name != ".sweep.lock" for p in out.iterdir()):
         raise UavsecError(f"{out}: exists and is not a sweep (no {SWEEP_FILE}); choose another --out or pass --force")

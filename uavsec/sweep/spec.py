@@ -248,6 +248,13 @@ class SweepSpec:
                 return f"{k}: {mine[k]} here vs {theirs[k]} in {SWEEP_FILE}"
         return None
 
+    def extends(self, other: "SweepSpec") -> bool:
+        """True when this sweep is ``other`` with more seeds and/or schemes and every other setting the same
+        (the stored trials stay valid: adding seeds to a finished sweep is continuing it)."""
+        mine, theirs = self.describe(), other.describe()
+        same = all(mine[k] == theirs[k] for k in mine if k not in ("schemes", "seeds"))
+        return same and set(other.schemes) <= set(self.schemes) and set(other.seeds) <= set(self.seeds)
+
 
 @dataclass
 class Trial:
