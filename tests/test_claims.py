@@ -113,7 +113,10 @@ def test_missing_scheme_and_missing_losses():
     del m["ben2"]
     r = evaluate_claims(m)
     assert [c.held for c in r[:3]] == [False, False, False]
-    assert r[0].evidence == "not checked: no ben2 run"
+    assert r[0].evidence == "not checked: no ben2 run" and not any(c.checked for c in r[:3])
+    table_md = claims_markdown(r, {0: r, 1: r})  # several seeds: the per-seed column says "-", not "0/2"
+    assert "| 1 | " in table_md and "| not checked | not checked: no ben2 run | - |" in table_md
+    assert all(c.checked for c in r[3:])
     assert all(c.held for c in r[3:])  # SCTPD-only claims still judged
     nan = np.full(N, np.nan)
     r = held(evaluate_claims(metrics(sctpd=[table("sctpd", critic_loss_D1=nan, actor_loss_D1=nan)])))

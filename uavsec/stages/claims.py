@@ -28,7 +28,8 @@ Criteria (numbers are the module constants below):
 
 Bounds given as "at least" / "in [a, b]" are inclusive, "below" / "ordered" are strict; every
 comparison allows ``EPS`` = 1e-9 of rounding. A claim whose inputs are missing (a scheme not
-trained, losses never logged) is "not held", and its evidence says what is missing.
+trained) is "not checked" (``Claim.checked`` False, ``held`` False), and its evidence says what
+is missing; one whose logged numbers are missing (losses never logged) is "not held".
 """
 from __future__ import annotations
 
@@ -74,6 +75,7 @@ class Claim:
     text: str
     held: bool
     evidence: str
+    checked: bool = True  # False: its inputs are missing (then held is False, and evidence says what is missing)
 
 
 Metrics = Mapping[str, Sequence[pd.DataFrame]]
@@ -128,7 +130,7 @@ def _seeds(tables: Sequence[pd.DataFrame]) -> str:
 
 
 def _missing(cid: int, schemes: Sequence[str]) -> Claim:
-    return Claim(cid, TEXTS[cid], False, "not checked: no " + ", ".join(schemes) + " run")
+    return Claim(cid, TEXTS[cid], False, "not checked: no " + ", ".join(schemes) + " run", checked=False)
 
 
 def _order_claim(cid: int, metrics: Metrics, column: str, order: Sequence[str], unit: str) -> Claim:
@@ -240,8 +242,10 @@ def claims_markdown(claims: Sequence[Claim], per_seed: Mapping[int, Sequence[Cla
     lines = [head, "|---|---|---|---|" + ("---|" if seeds else "")]
     for i, c in enumerate(claims):
         ev = c.evidence.replace("|", "\\|")
-        row = f"| {c.id} | {c.text} | {'held' if c.held else 'not held'} | {ev} |"
-        if seeds:
+        row = f"| {c.id} | {c.text} | {'held' if c.held else 'not held' if c.checked else 'not checked'} | {ev} |"
+        if seeds and not c.checked:
+            row += " - |"
+        elif seeds:
             held = [s for s in seeds if per_seed[s][i].held]
             row += f" {len(held)}/{len(seeds)}" + (f" (seed {', '.join(map(str, held))})" if held else "") + " |"
         lines.append(row)
