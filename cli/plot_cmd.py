@@ -8,7 +8,7 @@ from uavsec.config import SCHEMES
 from .common import parse_runs
 
 NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10a", "fig10b", "fig10c", "saturation",
-         "bench", "sweep", "jamgain", "all")
+         "arrival", "bench", "sweep", "jamgain", "all")
 
 
 
@@ -25,7 +25,8 @@ NAMES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10
 @click.option("--window", default=20, show_default=True, type=click.IntRange(min=1),
               help="Moving-average window (episodes) of the training curves.")
 @click.option("--scheme", default="sctpd", show_default=True, type=click.Choice(SCHEMES),
-              help="Scheme whose losses/violations (Figs. 5, 6) and evaluation episode (Figs. 7-10b) are drawn.")
+              help="Scheme whose losses/violations/saturation/arrival (Figs. 5, 6, saturation, arrival) and evaluation "
+                   "episode (Figs. 7-10b) are drawn.")
 @click.option("--episode", "episode_dir", default=None, type=click.Path(file_okay=False),
               help="jamgain: run or evaluation folder whose episode is mapped (default: --scheme's run).")
 @click.option("--slot", type=click.IntRange(min=1), default=None,
@@ -37,7 +38,8 @@ def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], o
     \b
     NAME: fig3 (reward, secrecy throughput, fairness per episode), fig4 (average speed),
     fig5 (actor/critic loss), fig6 (constraint violations), saturation (fraction of saturated actor
-    outputs per agent: a collapse at a glance), fig7 (speed over the flight),
+    outputs per agent: a collapse at a glance), arrival (fraction of episodes each agent ends at
+    its end point, with claim 8's 0.9 bar), fig7 (speed over the flight),
     fig8 (scheduling, secrecy rate), fig9 (cluster fairness), fig10 (trajectories, power, FST;
     also fig10a/b/c alone), bench (bars + bench.csv + bench.md), sweep (metrics vs each grid
     parameter; needs a sweep folder), jamgain (J's best-case gain map of one slot and per slot;

@@ -199,6 +199,21 @@ def test_fig5_fig6_per_agent(tmp_path, fn, prefix):
         assert legend == (["D1", "D2", "J"] if scheme == "sctpd" else ["D1", "D2"])
 
 
+def test_saturation_and_arrival_figures(tmp_path):
+    table = metrics_table(make_env("sctpd"), 4, 0)
+    table["arrived_D1"] = [0.0, 1.0, 1.0, 0.0]
+    d = training.arrival([table], tmp_path / "arrival", window=1)
+    check_files(d.paths, tmp_path / "arrival")
+    ax = d.figure.axes[0]
+    raw = {ln.get_label(): ln.get_ydata() for ln in ax.lines}
+    np.testing.assert_allclose(raw["D1"], [0.0, 1.0, 1.0, 0.0])   # window 1: the column itself
+    assert [ln.get_ydata()[0] for ln in ax.lines if ln.get_label() == "claim 8: 0.9"] == [0.9]  # claim 8's bar
+    assert [t.get_text() for t in ax.get_legend().get_texts()][:3] == ["D1", "D2", "J"]
+    old = table.drop(columns=[c for c in table.columns if c.startswith("saturation_")])
+    note = training.saturation([old]).figure.axes[0].texts
+    assert any("no saturation_* columns" in t.get_text() for t in note)
+
+
 def test_several_seeds_give_band_and_count(tmp_path):
     base = metrics_table(make_env("sctpd"), 5, 0)
     seeds = [base.assign(fst_mbit=base["fst_mbit"] + k) for k in range(3)]  # offsets 0, 1, 2
@@ -372,7 +387,8 @@ def test_plot_all_from_real_evaluations(tmp_path):
     out = tmp_path / "figs"
     paths = plot_all(runs, out, formats=("png",), window=2)
     names = sorted(p.name for p in paths)
-    expected = [f"fig{i}.png" for i in range(3, 11)] + ["saturation.png", "bench.csv", "bench.md", "bench.png"]
+    expected = [f"fig{i}.png" for i in range(3, 11)] + ["saturation.png", "arrival.png", "bench.csv", "bench.md",
+                                                                 "bench.png"]
     assert names == sorted(expected)
     assert all(p.stat().st_size > 0 for p in paths)
 

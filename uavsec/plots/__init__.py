@@ -23,11 +23,13 @@ from . import bench as bench_mod
 from . import episode, training
 from .sweep import sweep_figures
 
-TRAINING_FIGS = ("fig3", "fig4", "fig5", "fig6", "fig10c", "saturation")
+# training figures of one scheme's agents
+AGENT_TRAINING_FIGS = {"fig5": training.fig5, "fig6": training.fig6, "saturation": training.saturation,
+                       "arrival": training.arrival}
 EPISODE_FIGS = ("fig7", "fig8", "fig9", "fig10a", "fig10b")
 FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig10a", "fig10b", "fig10c",
-           "saturation", "bench", "sweep")
-ALL = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "saturation", "bench")
+           "saturation", "arrival", "bench", "sweep")
+ALL = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "saturation", "arrival", "bench")
 ALL_SCHEMES = SCHEMES
 
 
@@ -53,7 +55,7 @@ def _needs(name: str, scheme: str, compared: list[str]) -> tuple[list[str], bool
         return compared, False
     if name == "fig10":
         return compared + [scheme], True
-    if name in ("fig5", "fig6", "saturation"):
+    if name in AGENT_TRAINING_FIGS:
         return [scheme], False
     if name in EPISODE_FIGS:
         return [scheme], True
@@ -86,9 +88,8 @@ def _draw(n: str, runset: RunSet, out: Path, scheme: str, compared: list[str], w
     if n == "fig4":
         vmin = PropulsionModel.from_config(runset.require(compared[0])[0].config.scenario).v_min_power
         return training.fig4(runset.metrics(compared), base, window=window, v_min_power=vmin, **kw).paths
-    if n in ("fig5", "fig6", "saturation"):
-        fn = {"fig5": training.fig5, "fig6": training.fig6, "saturation": training.saturation}[n]
-        return fn(runset.metrics([scheme])[scheme], base, window=window, **kw).paths
+    if n in AGENT_TRAINING_FIGS:
+        return AGENT_TRAINING_FIGS[n](runset.metrics([scheme])[scheme], base, window=window, **kw).paths
     if n == "bench":
         return bench_mod.bench({s: [r.summary() for r in runset.require(s)] for s in compared}, out, **kw,
                                references=bench_mod.reference_summaries(runset.source)).paths

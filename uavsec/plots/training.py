@@ -175,21 +175,40 @@ def fig10c(metrics: Metrics, out_base: str | Path | None = None, *, window: int 
         return finish(fig, out_base, formats)
 
 
+def _fraction_per_agent(tables: Sequence[pd.DataFrame], prefix: str, title: str, ylabel: str, out_base,
+                        window: int, formats: Sequence[str], target: tuple[float, str] | None = None) -> Drawn:
+    """One panel: each agent's per-episode fraction ``<prefix>_<agent>`` in [0, 1] (a dashed line at
+    ``target``, (value, label)); runs trained before the column existed get a note instead of curves."""
+    with style():
+        fig, (ax,) = new_figure(1, 1, COLUMN_IN, 2.3)
+        agents = agents_in(tables, prefix)
+        if agents:
+            draw_agents(ax, tables, prefix, window, agents)
+            if target is not None:
+                ax.axhline(target[0], color="0.4", lw=0.6, ls="--", label=target[1])
+            _legend(ax, window)
+        else:
+            ax.text(0.5, 0.5, f"no {prefix}_* columns in metrics.csv\n(runs trained before this diagnostic)",
+                    ha="center", va="center", transform=ax.transAxes, fontsize=6)
+        ax.set_ylim(-0.02, 1.02)
+        panel_title(ax, None, title)
+        ax.set_ylabel(ylabel)
+        return finish(fig, out_base, formats)
+
+
 def saturation(tables: Sequence[pd.DataFrame], out_base: str | Path | None = None, *, window: int = 20,
                formats: Sequence[str] = FORMATS) -> Drawn:
     """Actor saturation per episode: the fraction of each agent's actor outputs with |lambda| > 0.999
     in its flying slots (metrics.csv ``saturation_*``). A collapse shows as a curve pinned near 1:
     tanh is then flat, its gradient ~0, and the actor no longer learns (one scheme)."""
-    with style():
-        fig, (ax,) = new_figure(1, 1, COLUMN_IN, 2.3)
-        agents = agents_in(tables, "saturation")
-        if agents:
-            draw_agents(ax, tables, "saturation", window, agents)
-            _legend(ax, window)
-        else:
-            ax.text(0.5, 0.5, "no saturation_* columns in metrics.csv\n(runs trained before the diagnostic)",
-                    ha="center", va="center", transform=ax.transAxes, fontsize=6)
-        ax.set_ylim(-0.02, 1.02)
-        panel_title(ax, None, "Saturated actor outputs (|lambda| > 0.999).")
-        ax.set_ylabel("Fraction of outputs")
-        return finish(fig, out_base, formats)
+    return _fraction_per_agent(tables, "saturation", "Saturated actor outputs (|lambda| > 0.999).",
+                               "Fraction of outputs", out_base, window, formats)
+
+
+def arrival(tables: Sequence[pd.DataFrame], out_base: str | Path | None = None, *, window: int = 20,
+            formats: Sequence[str] = FORMATS, target: float = 0.9) -> Drawn:
+    """Return home per episode (eqn:4.31, claim 8): the moving fraction of episodes in which each agent
+    ended within the arrival radius of its end point (metrics.csv ``arrived_*``), with the claims'
+    0.9 bar (one scheme)."""
+    return _fraction_per_agent(tables, "arrived", "Episodes that end at the end point (eqn:4.31).",
+                               "Fraction of episodes", out_base, window, formats, (target, f"claim 8: {target:g}"))
