@@ -48,8 +48,10 @@ def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed:
 
 
 def _describe(profile: str) -> str:
-    """'quick = episodes=150, hidden=(64, 64), ...' from :data:`uavsec.config.PROFILES` itself."""
-    return f"{profile} = " + ", ".join(f"{k}={v}" for table in PROFILES[profile].values() for k, v in table.items())
+    """'quick = episodes=150, hidden=(64, 64), ...' from :data:`uavsec.config.PROFILES` itself (fields outside
+    [train] with their section: 'scenario.e_0=2000.0')."""
+    return f"{profile} = " + ", ".join(f"{k if section == 'train' else f'{section}.{k}'}={v}"
+                                       for section, table in PROFILES[profile].items() for k, v in table.items())
 
 
 def profile_option(default: str | None = None) -> Callable[[Callable], Callable]:

@@ -314,8 +314,10 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # (one thread: small networks gain nothing from a second one, and lose much when it is busy)
     "quick": {"train": {"episodes": 150, "hidden": (64, 64), "batch_size": 128, "learning_starts": 1000,
                         "threads": 1}},
-    # the paper's 1000 episodes (convergence reported around 700) with its hyper-parameters
-    "paper": {"train": {"episodes": 1000}},
+    # the paper's 1000 episodes (convergence reported around 700) with its hyper-parameters, and
+    # E_0 = 2000 J instead of model.md's 500 J: with 500 J (about 3 slots of flight) no D learned to
+    # arrive home (docs/reproduction.md, the E_0 ablation row); the default config keeps model.md's value
+    "paper": {"train": {"episodes": 1000}, "scenario": {"e_0": 2000.0}},
 }
 
 
