@@ -31,9 +31,12 @@ def _headline(summary: dict) -> str:
 @config_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output folder (plan: required; --bench: default RUN/eval, or --runs-dir for 'all').")
+@click.option("--checkpoint", is_flag=True,
+              help="With --bench SCHEME: evaluate the actors of RUN/checkpoint.pt (a training still running or "
+                   "interrupted, as of its last checkpoint) into RUN/eval-episode-N; the run is only read.")
 @click.option("--force", is_flag=True, help="Replace an existing evaluation.")
 def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_dir: str, config_path: str | None,
-            overrides: tuple[str, ...], out_dir: str | None, force: bool) -> None:
+            overrides: tuple[str, ...], out_dir: str | None, checkpoint: bool, force: bool) -> None:
     """Evaluate a scripted plan or trained policies, logging every slot to MCAP.
 
     A plan ends at its last slot or when every UAV's energy is spent, whichever
@@ -47,11 +50,14 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
       uavsec eval --plan examples/tour_plan.csv --out runs/tour
       uavsec eval --bench ben1            # runs/ben1/ -> runs/ben1/eval/
       uavsec eval --bench all             # three schemes + references (tours, runs/optimised) -> runs/bench.csv, .md
+      uavsec eval --bench sctpd --run runs/paper5/sctpd-s0 --checkpoint   # a training still running
     """
     if (plan_path is None) == (bench is None):
         raise click.UsageError("give either --plan PLAN.csv or --bench SCHEME")
+    if checkpoint and bench in (None, "all"):
+        raise click.UsageError("--checkpoint evaluates one run: give --bench SCHEME (and --run RUN)")
     if bench is not None:
-        _eval_bench(bench, run_dir, runs_dir, out_dir, force)
+        _eval_bench(bench, run_dir, runs_dir, out_dir, force, checkpoint)
         return
     from uavsec.stages.evaluate import CLUSTERS_NAME, MCAP_NAME, SUMMARY_NAME, evaluate_plan
 
@@ -65,7 +71,8 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
     click.echo(_headline(summary))
 
 
-def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | None, force: bool) -> None:
+def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | None, force: bool,
+                checkpoint: bool = False) -> None:
     from uavsec.stages.bench import evaluate_all, evaluate_run
     from uavsec.runfiles.runs import default_run_dir
 
@@ -86,8 +93,12 @@ def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | N
 
         hint = f"uavsec train --scheme {bench}" + (f" --out {run}" if run_dir else "")
         raise InputFileError(f"no {bench} run in {run}/: run `{hint}`")
-    out = Path(out_dir) if out_dir else run / "eval"
-    summary = evaluate_run(run, out, scheme=bench, force=True if out_dir is None else force)
+    if checkpoint:  # a peek at a training: never replaces an evaluation unless told to
+        summary = evaluate_run(run, out_dir, scheme=bench, force=force, checkpoint=True)
+        out = Path(out_dir) if out_dir else run / f"eval-episode-{summary['checkpoint_episode']}"
+    else:
+        out = Path(out_dir) if out_dir else run / "eval"
+        summary = evaluate_run(run, out, scheme=bench, force=True if out_dir is None else force)
     echo_path("episode log", out / "episode.mcap")
     echo_path("summary", out / "summary.json")
     click.echo(_headline(summary))

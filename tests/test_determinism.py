@@ -68,6 +68,21 @@ def test_same_seed_identical_other_seed_differs(scheme: str, tmp_path: Path) -> 
     assert [s["uavs"] for s in slots_a[1:]] != [s["uavs"] for s in slots_c[1:]]
 
 
+def test_checkpoint_evaluation_flies_the_checkpointed_actors(tmp_path: Path) -> None:
+    """`uavsec eval --checkpoint` on a finished run: its last checkpoint holds the final actors, so the
+    episode is the policy.pt episode; a second peek at the same checkpoint is refused without --force."""
+    from uavsec.errors import UavsecError
+
+    run = trained_and_evaluated(tmp_path, "sctpd", seed=11)
+    peek = evaluate_run(run, scheme="sctpd", checkpoint=True)
+    assert peek["checkpoint_episode"] == EPISODES and (run / f"eval-episode-{EPISODES}" / "summary.json").exists()
+    assert messages(run / f"eval-episode-{EPISODES}" / "episode.mcap")[1:] == messages(run / "eval" / "episode.mcap")[1:]
+    final = json.loads((run / "eval" / "summary.json").read_text())
+    assert {k: v for k, v in peek.items() if k != "checkpoint_episode"} == final
+    with pytest.raises(UavsecError, match="exists"):
+        evaluate_run(run, scheme="sctpd", checkpoint=True)
+
+
 def test_plan_evaluation_is_deterministic(tmp_path: Path) -> None:
     """A scripted plan has no randomness at all: two evaluations log the same messages."""
     plan = Path(__file__).resolve().parents[1] / "examples" / "tour_plan.csv"

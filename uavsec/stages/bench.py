@@ -47,18 +47,44 @@ def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Controller:
     return policy
 
 
+def checkpoint_policy(run_dir: str | Path, env: SecureUavEnv) -> tuple[Controller, int]:
+    """The actors of RUN/checkpoint.pt (a running or interrupted training, as of its last checkpoint) as a
+    deterministic policy, and the episode they were saved after; the run itself is only read."""
+    from .train import load_checkpoint, make_learner  # noqa: PLC0415 (torch)
+
+    path = RunFiles(Path(run_dir)).checkpoint
+    state = load_checkpoint(path)
+    agent, _ = make_learner(env.cfg, env)
+    agent.load_state_dict(state["agent"], where=str(path))
+    actors = agent.policy()
+
+    def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return env.commands_from_actions(actors.act(obs))
+
+    return policy, int(state["episode"])
+
+
 def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, scheme: str | None = None,
-                 force: bool = False) -> dict:
-    """Evaluate a trained run into ``out_dir`` (default RUN/eval); returns the summary."""
+                 force: bool = False, checkpoint: bool = False) -> dict:
+    """Evaluate a trained run into ``out_dir`` (default RUN/eval); returns the summary.
+
+    ``checkpoint``: the actors of RUN/checkpoint.pt instead of policy.pt (default out
+    RUN/eval-episode-N, N the checkpoint's episode, also in the summary as ``checkpoint_episode``).
+    """
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
     if scheme is not None and cfg.scheme != scheme:
         raise InputFileError(f"{run_dir}: is a {cfg.scheme} run, not {scheme}")
     scenario = load_run_scenario(run_dir, cfg)
     env = SecureUavEnv(cfg, scenario)
-    policy = learned_policy(run_dir, env)
-    return evaluate_policy(cfg, scenario, policy, Path(out_dir) if out_dir else run_dir / "eval", force=force,
-                           extra={"precision": cfg.train.precision})  # the precision the run was trained in
+    extra: dict = {"precision": cfg.train.precision}  # the precision the run was trained in
+    if checkpoint:
+        policy, episode = checkpoint_policy(run_dir, env)
+        extra["checkpoint_episode"] = episode
+        out = Path(out_dir) if out_dir else run_dir / f"eval-episode-{episode}"
+    else:
+        policy, out = learned_policy(run_dir, env), Path(out_dir) if out_dir else run_dir / "eval"
+    return evaluate_policy(cfg, scenario, policy, out, force=force, extra=extra)
 
 
 def bench_row(scheme: str, summary: dict, learned: bool = True) -> dict:
