@@ -233,6 +233,11 @@ CASES: dict[str, Case] = {
     "run_bad_clusters": Case(BENCH, ["clusters.json", "JSON"],
                              _then(_copy_run(), lambda r: (r / "clusters.json").write_text("{oops"))),
     # --- checkpoints and policies
+    "ckpt_missing_eval": Case(BENCH + ["--checkpoint"], ["checkpoint.pt", "missing", "leave --checkpoint out"],
+                              _then(_copy_run(), lambda r: (r / "checkpoint.pt").unlink())),
+    "ckpt_truncated_eval": Case(BENCH + ["--checkpoint"], ["checkpoint.pt"],
+                                _then(_copy_run(), lambda r: _truncate(r / "checkpoint.pt"))),
+    "cli_checkpoint_all": Case(["eval", "--bench", "all", "--checkpoint"], ["--checkpoint", "--bench SCHEME"]),
     "ckpt_truncated": Case(RESUME, ["checkpoint.pt"], _then(_copy_run(), lambda r: _truncate(r / "checkpoint.pt"))),
     "ckpt_text_file": Case(RESUME, ["checkpoint.pt"],
                            _then(_copy_run(), lambda r: (r / "checkpoint.pt").write_text("episode=3\n"))),

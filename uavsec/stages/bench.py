@@ -53,6 +53,9 @@ def checkpoint_policy(run_dir: str | Path, env: SecureUavEnv) -> tuple[Controlle
     from .train import load_checkpoint, make_learner  # noqa: PLC0415 (torch)
 
     path = RunFiles(Path(run_dir)).checkpoint
+    if not path.exists():
+        raise InputFileError(f"{path}: missing; --checkpoint flies a training's last checkpoint (for the final "
+                             f"policy.pt, leave --checkpoint out)")
     state = load_checkpoint(path)
     agent, _ = make_learner(env.cfg, env)
     agent.load_state_dict(state["agent"], where=str(path))
