@@ -27,7 +27,7 @@ def _headline(summary: dict) -> str:
                    "that also lists the not-learned references: the scripted tours and runs/optimised.")
 @click.option("--run", "run_dir", type=click.Path(file_okay=False), default=None,
               help="Run directory of the trained policy (default runs/<scheme>/).")
-@click.option("--runs-dir", default="runs", show_default=True, help="Where --bench looks for runs.")
+@click.option("--runs-dir", default="runs", show_default=True, help="Where --bench looks for runs: <dir>/<scheme>/, or a sweep folder (every done trial).")
 @config_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output folder (plan: required; --bench: default RUN/eval, or --runs-dir for 'all').")
@@ -50,6 +50,7 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
       uavsec eval --plan examples/tour_plan.csv --out runs/tour
       uavsec eval --bench ben1            # runs/ben1/ -> runs/ben1/eval/
       uavsec eval --bench all             # three schemes + references (tours, runs/optimised) -> runs/bench.csv, .md
+      uavsec eval --bench all --runs-dir runs/sweep   # a sweep: every done trial, tours in its scenario
       uavsec eval --bench sctpd --run runs/paper5/sctpd-s0 --checkpoint   # a training still running
     """
     if (plan_path is None) == (bench is None):

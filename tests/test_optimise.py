@@ -121,6 +121,26 @@ def test_bench_lists_the_references_as_not_learned(tmp_path):
     assert list(table["learned"]) == [1, 0] and "Tour*" in bench_markdown(table)
 
 
+def test_bench_of_a_sweep_folder_lists_its_trials_and_flies_the_tour_in_its_scenario(tmp_path):
+    """`uavsec eval --bench all --runs-dir SWEEP`: one row per done trial (committed trials without
+    policy.pt keep their evaluation) and the tour flown with the trials' E_0 = 2000 J, which returns
+    earlier than model.md's 500 J tour (1059.07 Mbit)."""
+    import csv
+    import shutil
+
+    from uavsec.stages.bench import evaluate_all
+
+    sweep = tmp_path / "full"
+    shutil.copytree("figures/ablation/data/full", sweep)
+    evaluate_all(sweep, force=True)
+    rows = {r["scheme"]: r for r in csv.DictReader((sweep / "bench.csv").open())}
+    assert list(rows) == ["sctpd-s0", "sctpd-s1", "sctpd-s2", "tour"]
+    for name in ("sctpd-s0", "sctpd-s1", "sctpd-s2"):
+        kept = json.loads(open(f"figures/ablation/data/full/{name}/eval/summary.json").read())
+        assert float(rows[name]["fst_mbit"]) == pytest.approx(kept["fst_mbit"]) and rows[name]["learned"] == "1"
+    assert rows["tour"]["learned"] == "0" and 0 < float(rows["tour"]["fst_mbit"]) < 1059.07 - 50
+
+
 def test_committed_optimised_plan_passes_the_physics_checks_of_its_exported_tables(tmp_path):
     """figures/data/optimised: the exported per-slot table obeys eqn:1, eqn:2 (C5-C7), C3, C8, C9,
     eqn:4.15 and eqn:4.31, and plan.csv flown again gives the logged FST."""

@@ -23,8 +23,8 @@ from ..env.core import SecureUavEnv
 from ..errors import InputFileError
 from .evaluate import evaluate_policy
 from .metrics import Controller
-from ..runfiles.runs import (REFERENCES, RunFiles, default_run_dir, eval_is_current, load_policy,  # noqa: F401
-                             load_run_config, load_run_scenario)
+from ..runfiles.runs import (REFERENCES, SWEEP_FILE, RunFiles, default_run_dir, eval_is_current,  # noqa: F401
+                             find_runs, load_policy, load_run_config, load_run_scenario)
 
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
@@ -119,14 +119,26 @@ def bench_tables(rows: list[dict]) -> tuple[str, str]:
     return buf.getvalue(), "\n".join(md) + "\n"
 
 
+def reference_run(scheme: str, runs_dir: str | Path) -> Path | None:
+    """The run whose configuration and clustering a reference tour is flown with: RUNS/<scheme>, or in a
+    sweep folder the lowest-seed done trial of ``scheme``; None when there is none."""
+    run = default_run_dir(scheme, runs_dir)
+    if (run / "config.toml").exists():
+        return run
+    return next(iter(find_runs(runs_dir, [scheme]).paths.get(scheme, [])), None)
+
+
 def fly_tour(runs_dir: str | Path, name: str) -> dict:
-    """Fly the nearest-user tour of the ``REFERENCES[name]`` run's configuration into RUNS/name."""
+    """Fly the nearest-user tour of the ``REFERENCES[name]`` run's configuration (:func:`reference_run`)
+    into RUNS/name."""
     from ..model.clustering import save_clustering
     from .evaluate import evaluate_plan
     from .plan_csv import write_plan_csv
     from .tours import nearest_user_tour
 
-    run = default_run_dir(REFERENCES[name], runs_dir)
+    run = reference_run(REFERENCES[name], runs_dir)
+    if run is None:
+        raise InputFileError(f"no {REFERENCES[name]} run under {runs_dir}/ to fly the {name} reference in")
     cfg = load_run_config(run)
     scenario = load_run_scenario(run, cfg)
     out = Path(runs_dir) / name
@@ -139,8 +151,7 @@ def reference_rows(runs_dir: str | Path, notes: list[str] | None = None) -> list
     """The not-learned rows: tours (flown when missing and their run exists) and the optimised plan."""
     runs_dir = Path(runs_dir)
     for name, scheme in REFERENCES.items():
-        if scheme and not (runs_dir / name / "summary.json").exists() and \
-                (default_run_dir(scheme, runs_dir) / "config.toml").exists():
+        if scheme and not (runs_dir / name / "summary.json").exists() and reference_run(scheme, runs_dir):
             fly_tour(runs_dir, name)
     found = {name: read_json(runs_dir / name / "summary.json") for name in REFERENCES
              if (runs_dir / name / "summary.json").is_file()}
@@ -150,21 +161,34 @@ def reference_rows(runs_dir: str | Path, notes: list[str] | None = None) -> list
     return [bench_row(name, summary, learned=False) for name, summary in found.items()]
 
 
+def _learned_runs(runs_dir: Path) -> list[tuple[str, str, Path]]:
+    """(row name, scheme, run) of every learned run: RUNS/<scheme> for each scheme, or in a sweep folder every
+    done trial (named by trial, e.g. sctpd-s0)."""
+    if (runs_dir / SWEEP_FILE).exists():
+        runset = find_runs(runs_dir)
+        found = [(p.name, s, p) for s in runset.schemes() for p in runset.paths[s]]
+        if not found:
+            raise InputFileError(runset.missing_message(SCHEMES[0]))
+        return found
+    for scheme in SCHEMES:
+        if not (default_run_dir(scheme, runs_dir) / "config.toml").exists():
+            raise InputFileError(f"no {scheme} run under {runs_dir}/: run `uavsec train --scheme {scheme}`")
+    return [(scheme, scheme, default_run_dir(scheme, runs_dir)) for scheme in SCHEMES]
+
+
 def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False,
                  notes: list[str] | None = None) -> Path:
-    """Evaluate the three schemes' runs and write ``bench.csv`` and ``bench.md`` into ``out_dir``,
-    with the reference rows of :func:`reference_rows` below them (``notes`` collects what is missing)."""
+    """Evaluate the three schemes' runs (a sweep folder: every done trial) and write ``bench.csv`` and
+    ``bench.md`` into ``out_dir``, with the reference rows of :func:`reference_rows` below them (``notes`` collects what is missing)."""
     runs_dir = Path(runs_dir)
     rows = []
-    for scheme in SCHEMES:
-        run = default_run_dir(scheme, runs_dir)
-        if not (run / "config.toml").exists():
-            raise InputFileError(f"no {scheme} run under {runs_dir}/: run `uavsec train --scheme {scheme}`")
-        if force or not eval_is_current(run):
-            summary = evaluate_run(run, scheme=scheme, force=True)
-        else:
-            summary = read_json(run / "eval" / "summary.json")
-        rows.append(bench_row(scheme, summary))
+    for name, scheme, run in _learned_runs(runs_dir):
+        files = RunFiles(run)
+        # a run without policy.pt but with its evaluation (committed data) keeps that evaluation
+        stale = files.policy.exists() and (force or not eval_is_current(run))
+        summary = evaluate_run(run, scheme=scheme, force=True) if stale or not files.summary.exists() \
+            else read_json(files.summary)
+        rows.append(bench_row(name, summary))
     rows += reference_rows(runs_dir, notes)
     out = Path(out_dir) if out_dir else runs_dir
     text_csv, text_md = bench_tables(rows)
