@@ -27,7 +27,8 @@ def _headline(summary: dict) -> str:
                    "that also lists the not-learned references: the scripted tours and runs/optimised.")
 @click.option("--run", "run_dir", type=click.Path(file_okay=False), default=None,
               help="Run directory of the trained policy (default runs/<scheme>/).")
-@click.option("--runs-dir", default="runs", show_default=True, help="Where --bench looks for runs: <dir>/<scheme>/, or a sweep folder (every done trial).")
+@click.option("--runs-dir", default="runs", show_default=True,
+              help="Where --bench looks for runs: <dir>/<scheme>/, or a sweep folder (every done trial).")
 @config_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output folder (plan: required; --bench: default RUN/eval, or --runs-dir for 'all').")
