@@ -17,8 +17,8 @@ import pandas as pd
 from ..errors import UavsecError
 from ..runfiles.runs import RunData, find_runs
 
-COLUMNS = ("row", "seeds", "train_fst_mbit", "train_fst_per_seed", "arrival_rate", "saturation",
-           "eval_fst_mbit", "eval_fst_per_seed", "eval_arrived")
+COLUMNS = ("row", "seeds", "train_fst_mbit", "train_fst_per_seed", "arrival_rate", "arrival_lowest", "saturation",
+           "saturation_highest", "eval_fst_mbit", "eval_fst_per_seed", "eval_arrived")
 
 
 def run_numbers(run: RunData, last: int, until: int | None = None) -> dict[str, float]:
@@ -27,8 +27,9 @@ def run_numbers(run: RunData, last: int, until: int | None = None) -> dict[str, 
     df = df.tail(last)
     ds = [a for a in run.agents if a.startswith("D")]
     sat = [c for c in df.columns if c.startswith("saturation_")]
-    out = {"train_fst": float(df["fst_mbit"].mean()),
-           "arrival": float(np.mean([df[f"arrived_{d}"].mean() for d in ds])),
+    arrival = [float(df[f"arrived_{d}"].mean()) for d in ds]
+    out = {"train_fst": float(df["fst_mbit"].mean()), "arrival": float(np.mean(arrival)),
+           "arrival_lowest": min(arrival),
            "saturation": float(df[sat].to_numpy().mean()) if sat else float("nan"),
            "eval_fst": float("nan"), "eval_arrived": float("nan")}
     if run.has_summary():
@@ -56,7 +57,9 @@ def ablation_table(rows: Mapping[str, str | Path], scheme: str = "sctpd", last: 
         lines.append({"row": label, "seeds": ",".join(map(str, seeds)),
                       "train_fst_mbit": np.mean(col("train_fst")),
                       "train_fst_per_seed": " / ".join(f"{v:.0f}" for v in col("train_fst")),
-                      "arrival_rate": np.mean(col("arrival")), "saturation": _mean_or_nan(col("saturation")),
+                      "arrival_rate": np.mean(col("arrival")), "arrival_lowest": min(col("arrival_lowest")),
+                      "saturation": _mean_or_nan(col("saturation")),
+                      "saturation_highest": max(col("saturation"), default=float("nan")),
                       "eval_fst_mbit": _mean_or_nan(col("eval_fst")),
                       "eval_fst_per_seed": " / ".join(f"{v:.0f}" for v in col("eval_fst")),
                       "eval_arrived": " / ".join(f"{v:.0f}" for v in col("eval_arrived"))})
@@ -70,11 +73,14 @@ def _mean_or_nan(values: list[float]) -> float:
 
 def ablation_markdown(table: pd.DataFrame, last: int = 20) -> str:
     """The table as Markdown, with the column meanings in the header."""
-    head = (f"| row | seeds | training FST, last {last} ep. (Mbit): mean (per seed) | D's home, last {last} ep. "
-            f"| saturated outputs, last {last} ep. | evaluated FST (Mbit): mean (per seed) | D's home in evaluation |")
+    head = (f"| row | seeds | training FST, last {last} ep. (Mbit): mean (per seed) | D's home, last {last} ep.: "
+            f"mean (lowest D) | saturated outputs, last {last} ep.: mean (highest seed) "
+            f"| evaluated FST (Mbit): mean (per seed) | D's home in evaluation |")
     out = [head, "|---|---|---|---|---|---|---|"]
     for r in table.itertuples():
-        sat = "-" if np.isnan(r.saturation) else f"{r.saturation:.1%}"   # runs from before the diagnostic
-        out.append(f"| {r.row} | {r.seeds} | {r.train_fst_mbit:.0f} ({r.train_fst_per_seed}) | {r.arrival_rate:.0%} "
+        sat = "-" if np.isnan(r.saturation) else \
+            f"{r.saturation:.1%} ({r.saturation_highest:.1%})"  # "-": runs from before the diagnostic
+        out.append(f"| {r.row} | {r.seeds} | {r.train_fst_mbit:.0f} ({r.train_fst_per_seed}) "
+                   f"| {r.arrival_rate:.0%} ({r.arrival_lowest:.0%}) "
                    f"| {sat} | {r.eval_fst_mbit:.0f} ({r.eval_fst_per_seed}) | {r.eval_arrived} |")
     return "\n".join(out) + "\n"
