@@ -179,7 +179,8 @@ def _learned_runs(runs_dir: Path) -> list[tuple[str, str, Path]]:
 def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False,
                  notes: list[str] | None = None) -> Path:
     """Evaluate the three schemes' runs (a sweep folder: every done trial) and write ``bench.csv`` and
-    ``bench.md`` into ``out_dir``, with the reference rows of :func:`reference_rows` below them (``notes`` collects what is missing)."""
+    ``bench.md`` into ``out_dir``, with the reference rows of :func:`reference_rows` below them
+    (``notes`` collects what is missing)."""
     runs_dir = Path(runs_dir)
     rows = []
     for name, scheme, run in _learned_runs(runs_dir):
