@@ -373,3 +373,20 @@ def test_trials_start_seed_by_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert started == ["sctpd-s0", "ben2-s0", "sctpd-s1", "ben2-s1"]
     assert [t.name for t in result.trials] == ["sctpd-s0", "sctpd-s1", "ben2-s0", "ben2-s1"]  # sweep.json order
     assert result.count("failed") == 4
+
+
+def test_a_worker_interrupted_mid_trial_starts_no_other(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C that lands inside a trial's set-up (e.g. torch's import): that trial and every later one
+    the worker is handed come back pending, none failed."""
+    from uavsec.sweep import backends
+
+    def interrupted(_: dict) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(backends, "_WORKER", {"busy": False, "stop": False})
+    monkeypatch.setattr(backends, "config_from_dict", interrupted)
+    task = {"run_dir": str(tmp_path / "t"), "config_toml": "", "threads": 1}
+    first, second = backends.run_trial(task), backends.run_trial(task)
+    assert (first["status"], second["status"]) == ("pending", "pending")
+    assert second["error"] == "interrupted before it started"
+

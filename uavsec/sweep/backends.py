@@ -104,6 +104,9 @@ def run_trial(task: dict) -> dict:
         out["status"] = "done"
     except KeyboardInterrupt:
         out.update(status="pending", error="interrupted; re-run to resume from the last checkpoint")
+        # start nothing more here: an interrupt inside an import (torch's takes seconds) leaves the module
+        # half-initialised, and a next trial in this worker would fail on it instead of waiting its turn
+        _WORKER["stop"] = True
     except Exception as exc:  # one trial's failure must not end the sweep; the line says why
         out["error"] = _first_line(exc)
         if not isinstance(exc, UavsecError) and run_dir.is_dir():
