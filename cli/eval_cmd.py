@@ -75,7 +75,7 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
 
 def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | None, force: bool,
                 checkpoint: bool = False) -> None:
-    from uavsec.stages.bench import evaluate_all, evaluate_run
+    from uavsec.stages.bench import checkpoint_eval_dir, evaluate_all, evaluate_run
     from uavsec.runfiles.runs import default_run_dir
 
     if bench == "all":
@@ -97,7 +97,7 @@ def _eval_bench(bench: str, run_dir: str | None, runs_dir: str, out_dir: str | N
         raise InputFileError(f"no {bench} run in {run}/: run `{hint}`")
     if checkpoint:  # a peek at a training: never replaces an evaluation unless told to
         summary = evaluate_run(run, out_dir, scheme=bench, force=force, checkpoint=True)
-        out = Path(out_dir) if out_dir else run / f"eval-episode-{summary['checkpoint_episode']}"
+        out = Path(out_dir) if out_dir else checkpoint_eval_dir(run, summary["checkpoint_episode"])
     else:
         out = Path(out_dir) if out_dir else run / "eval"
         summary = evaluate_run(run, out, scheme=bench, force=True if out_dir is None else force)

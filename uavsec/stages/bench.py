@@ -67,6 +67,11 @@ def checkpoint_policy(run_dir: str | Path, env: SecureUavEnv) -> tuple[Controlle
     return policy, int(state["episode"])
 
 
+def checkpoint_eval_dir(run_dir: str | Path, episode: int) -> Path:
+    """Where ``uavsec eval --checkpoint`` writes the evaluation of the checkpoint saved after ``episode``."""
+    return Path(run_dir) / f"eval-episode-{episode}"
+
+
 def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, scheme: str | None = None,
                  force: bool = False, checkpoint: bool = False) -> dict:
     """Evaluate a trained run into ``out_dir`` (default RUN/eval); returns the summary.
@@ -84,7 +89,7 @@ def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, sche
     if checkpoint:
         policy, episode = checkpoint_policy(run_dir, env)
         extra["checkpoint_episode"] = episode
-        out = Path(out_dir) if out_dir else run_dir / f"eval-episode-{episode}"
+        out = Path(out_dir) if out_dir else checkpoint_eval_dir(run_dir, episode)
     else:
         policy, out = learned_policy(run_dir, env), Path(out_dir) if out_dir else run_dir / "eval"
     return evaluate_policy(cfg, scenario, policy, out, force=force, extra=extra)
