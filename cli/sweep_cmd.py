@@ -32,12 +32,15 @@ from .common import config_options, echo_path, precision_option, profile_option
 @click.option("--force", is_flag=True, help="Start the sweep in --out over (deletes its trials).")
 @click.option("--summary", "summary_dir", type=click.Path(file_okay=False), default=None, metavar="SWEEP_DIR",
               help="Only (re)write SWEEP_DIR/summary.csv and aggregate.csv and print them.")
+@click.option("--collect", "collect_dir", type=click.Path(file_okay=False), default=None, metavar="DEST",
+              help="Only copy the done trials of --out, small files only (no checkpoint.pt), into DEST, a "
+                   "sweep folder of its own to commit while the sweep runs on; repeat as trials finish.")
 @precision_option
 @click.option("--quiet", is_flag=True, help="No live progress line.")
 def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profile: str | None,
             episodes: int | None, config_path: str | None, overrides: tuple[str, ...], backend: str,
             workers: int | None, address: str | None, out_dir: str, force: bool, summary_dir: str | None,
-            precision: str | None, quiet: bool) -> None:
+            collect_dir: str | None, precision: str | None, quiet: bool) -> None:
     """Train and evaluate every scheme x seed x grid point, each in SWEEP/<trial>/ like `uavsec train`.
 
     \b
@@ -45,6 +48,7 @@ def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profi
       uavsec sweep --grid scenario.jammer_max_power=0.1,0.3,0.5 --seeds 0-4 --out runs/pj
       uavsec sweep --backend ray --address auto ... # trials as Ray tasks on a cluster
       uavsec sweep --summary runs/sweep             # summary.csv + aggregate.csv only
+      uavsec sweep --out runs/sweep --collect results/sweep   # done trials' small files, to commit
       uavsec plot all --runs-dir runs/sweep         # figures: mean and 95% band over seeds
 
     Re-running the same command skips done trials, resumes interrupted ones from
@@ -58,6 +62,12 @@ def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profi
 
     if summary_dir is not None:
         _print_summary(sw, Path(summary_dir))
+        return
+    if collect_dir is not None:
+        from uavsec.sweep.collect import collect_results
+        copied = collect_results(out_dir, collect_dir)
+        click.echo(f"collected {len(copied)} done trial(s): {', '.join(copied) or '-'}", err=True)
+        _print_summary(sw, Path(collect_dir))
         return
     out = Path(out_dir)
     overrides += (f"train.precision={toml_value(precision)}",) if precision else ()

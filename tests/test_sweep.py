@@ -344,6 +344,51 @@ def test_ray_backend_two_tiny_trials(local_sweep: Path, tmp_path: Path) -> None:
     assert not ray.is_initialized()  # the local Ray started for the sweep is shut down
 
 
+@pytest.mark.slow
+def test_collect_copies_done_trials_small_files_only(local_sweep: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from uavsec.sweep.collect import collect_results
+
+    src, dest = tmp_path / "sweep", tmp_path / "results"
+    shutil.copytree(local_sweep, src)   # copy2: mtimes kept, so both evaluations stay current
+    first, second = [t.name for t in _tiny_spec().trials()]
+    # the second trial as if still training: no policy yet, sweep.json says running
+    (src / second / "policy.pt").unlink()
+    data = json.loads((src / "sweep.json").read_text())
+    data["trials"][1] |= {"status": "running", "error": "x"}
+    (src / "sweep.json").write_text(json.dumps(data))
+    assert collect_results(src, dest) == [first]
+    assert sorted(p.relative_to(dest / first).as_posix() for p in (dest / first).rglob("*") if p.is_file()) == \
+        ["clusters.json", "config.toml", "eval/episode.mcap", "eval/summary.json", "metrics.csv", "policy.pt"]
+    assert not (dest / second).exists()
+    for name in ("policy.pt", "metrics.csv", "eval/episode.mcap"):
+        assert (dest / first / name).read_bytes() == (src / first / name).read_bytes()
+    assert sw.trial_state(dest / first) == "done"
+    stored = json.loads((dest / "sweep.json").read_text())
+    assert [(t["name"], t["status"], t["error"]) for t in stored["trials"]] == \
+        [(first, "done", None), (second, "pending", None)]
+    assert [r["trial"] for r in csv.DictReader((dest / "summary.csv").open()) if r["status"] == "done"] == [first]
+    # a trial started over in the sweep keeps its collected copy; other folders in DEST are left alone
+    (dest / "tour").mkdir()
+    data["trials"][0]["status"] = "running"
+    (src / "sweep.json").write_text(json.dumps(data))
+    assert collect_results(src, dest) == []
+    assert json.loads((dest / "sweep.json").read_text())["trials"][0]["status"] == "done"
+    assert (dest / "tour").is_dir()
+    # refusals: the sweep itself, a folder of something else, another sweep's collection
+    with pytest.raises(UavsecError, match="the sweep itself"):
+        collect_results(src, src)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    with pytest.raises(UavsecError, match="holds no sweep.json"):
+        collect_results(src, tmp_path / "other")
+    stored["spec"]["episodes"] = 99
+    (dest / "sweep.json").write_text(json.dumps(stored))
+    res = run_cli("sweep", "--out", str(src), "--collect", str(dest))
+    assert res.returncode == 2 and "another sweep" in res.stderr and "Traceback" not in res.stderr
+
+
 def test_trials_start_seed_by_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The scheduler hands out every scheme of seed 0 before any trial of seed 1, so a sweep cut
     short still compares all schemes at the seeds it reached (a fake backend records the order)."""

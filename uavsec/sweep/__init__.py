@@ -20,7 +20,8 @@ Modules, in the order data flows:
 - :mod:`.store`: ``sweep.json``, the directory lock, a trial folder's state;
 - :mod:`.backends`: :func:`run_trial` (in a worker) on a local pool or on Ray;
 - :mod:`.runner`: :func:`run_sweep`, the scheduling loop and the live line;
-- :mod:`.summary`: ``summary.csv`` / ``aggregate.csv`` and the terminal tables.
+- :mod:`.summary`: ``summary.csv`` / ``aggregate.csv`` and the terminal tables;
+- :mod:`.collect`: :func:`collect_results`, the done trials' small files copied into a folder to commit.
 
 Nothing here imports torch at import time: spawned workers import it and must
 set their thread count before torch starts its thread pools.
@@ -35,6 +36,7 @@ from .backends import (  # noqa: F401
     make_backend,
     run_trial,
 )
+from .collect import collect_results  # noqa: F401
 from .runner import (  # noqa: F401
     SweepResult,
     run_sweep,
