@@ -54,8 +54,9 @@ def command(schemes: str | None, seeds: str | None, grid: tuple[str, ...], profi
     Re-running the same command skips done trials, resumes interrupted ones from
     their checkpoints and retries failed ones; `uavsec sweep --out DIR` alone
     continues the sweep stored in DIR; the same command with more seeds or
-    schemes extends it. Ctrl-C: running trials checkpoint after their current
-    episode and stop.
+    schemes extends it. Ctrl-C, or SIGTERM to the sweep (`kill PID`, also for
+    one started in the background): running trials checkpoint after their
+    current episode and stop.
     """
     from uavsec import sweep as sw
     from uavsec.sweep.runner import sweep_spec

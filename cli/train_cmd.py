@@ -40,7 +40,8 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
 
     Writes RUN/config.toml, clusters.json, metrics.csv (one row per episode),
     checkpoint.pt (every train.checkpoint_every episodes and at the end) and
-    policy.pt. Ctrl-C finishes the current episode, checkpoints and stops;
+    policy.pt. Ctrl-C (or SIGTERM, e.g. `kill PID`) finishes the current
+    episode, checkpoints and stops (exit 130);
     `uavsec train --resume --out RUN` continues to the same result as an
     uninterrupted run (give --episodes N to extend it instead).
     """

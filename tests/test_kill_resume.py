@@ -6,7 +6,7 @@ and the same tensors (policy, and the whole final checkpoint: targets, optimiser
 
 Where a crash lands is chosen, not timed (issue 10): ``UAVSEC_TEST_PAUSE=EPISODE:SLOT`` makes a
 real ``uavsec train`` process hold right after that slot and create ``UAVSEC_TEST_PAUSE_MARKER``;
-the test waits for the marker, then sends the real SIGKILL or SIGINT. The killed evaluation holds
+the test waits for the marker, then sends the real SIGKILL, SIGINT or SIGTERM. The killed evaluation holds
 the same way through a wrapper that pauses the log writer. So the interruption is mid-run on any
 machine, however fast, slow or loaded, and no test retries.
 """
@@ -132,12 +132,15 @@ def test_sigkill_at_random_moment_then_resume_equals_uninterrupted(reference: Pa
 
 
 @pytest.mark.slow
-def test_sigint_checkpoints_then_resume_equals_uninterrupted(reference: Path, tmp_path: Path) -> None:
-    """Ctrl-C: the current episode is finished and checkpointed, the command exits 130 with a hint, and
-    ``--resume`` ends where the uninterrupted run ends."""
+@pytest.mark.parametrize("stop", [[signal.SIGINT], [signal.SIGTERM, signal.SIGTERM]], ids=["sigint", "sigterm-twice"])
+def test_graceful_stop_checkpoints_then_resume_equals_uninterrupted(stop: list[int], reference: Path,
+                                                                     tmp_path: Path) -> None:
+    """Ctrl-C, or SIGTERM (also twice: it never escalates): the current episode is finished and
+    checkpointed, the command exits 130 with a hint, and ``--resume`` ends where the uninterrupted run ends."""
     run = tmp_path / "run"
     proc = train_held_at(run, 5, 3)           # episode 5 is off the checkpoint_every = 2 grid
-    proc.send_signal(signal.SIGINT)
+    for sig in stop:
+        proc.send_signal(sig)
     out, err = proc.communicate(timeout=WAIT_S)
     assert proc.returncode == 130, err      # a graceful stop, reported as an interruption
     assert "Traceback" not in err and "--resume" in err

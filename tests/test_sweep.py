@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import UAVSEC, cli_env
 from conftest import cli_subprocess as run_cli
 
 from uavsec import sweep as sw
@@ -435,3 +436,36 @@ def test_a_worker_interrupted_mid_trial_starts_no_other(tmp_path: Path, monkeypa
     assert (first["status"], second["status"]) == ("pending", "pending")
     assert second["error"] == "interrupted before it started"
 
+
+
+@pytest.mark.slow
+def test_sigterm_to_the_sweep_alone_checkpoints_its_trial_and_stops(tmp_path: Path) -> None:
+    """`kill PID` of a (background) sweep: it tells its worker, whose trial finishes the episode,
+    checkpoints and goes back to pending; the sweep exits 130; the same command resumes it."""
+    import signal
+    import subprocess
+    import time
+
+    from uavsec.stages.train import load_checkpoint
+
+    out, marker = tmp_path / "sweep", tmp_path / "held"
+    sets = [a for s in TINY for a in ("--set", s)]
+    args = [*UAVSEC, "sweep", "--schemes", "sctpd", "--episodes", "3", *sets, "--workers", "1", "--quiet",
+            "--out", str(out)]
+    proc = subprocess.Popen(args, env=cli_env(UAVSEC_TEST_PAUSE="2:3", UAVSEC_TEST_PAUSE_MARKER=str(marker)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 300
+    while not marker.exists():   # the worker holds after slot 3 of episode 2 until it is told to stop
+        assert proc.poll() is None and time.monotonic() < end, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)   # to the sweep process only, not to its group
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    trial = json.loads((out / "sweep.json").read_text())["trials"][0]
+    assert trial["status"] == "pending" and "resume" in trial["error"]
+    assert load_checkpoint(out / "sctpd-s0" / "checkpoint.pt")["episode"] == 2
+    assert not (out / "sctpd-s0" / "policy.pt").exists()
+    res = subprocess.run(args, env=cli_env(), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert len((out / "sctpd-s0" / "metrics.csv").read_text().splitlines()) == 4   # header + 3 episodes

@@ -83,27 +83,33 @@ def load_checkpoint(path: Path) -> dict:
 
 
 class _GracefulInterrupt:
-    """First Ctrl-C: finish the current episode, checkpoint, stop. Second: stop at once."""
+    """First Ctrl-C or any SIGTERM: finish the current episode, checkpoint, stop. A second Ctrl-C: stop at once.
+
+    SIGTERM (``kill``, a batch scheduler, a sweep forwarding its own stop) never escalates: a stop
+    signalled twice, to the process and to its group, is still a clean one; SIGKILL is the hard stop.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.requested = False
-        self._old: Any = None
+        self._old: dict[int, Any] = {}
 
     def __enter__(self) -> "_GracefulInterrupt":
         try:
-            self._old = signal.signal(signal.SIGINT, self._handle)
+            self._old = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
         except ValueError:  # not the main thread (e.g. a worker): no handler
-            self._old = None
+            self._old = {}
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.requested:
+        if self.requested and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.requested = True
 
     def __exit__(self, *exc: Any) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 def resolve_run_config(cfg: Config) -> tuple[Config, str | None]:
@@ -329,7 +335,7 @@ class _TestPause:
 
     def at(self, episode: int, slot: int) -> None:
         """At the chosen slot: announce the pause through the marker, then wait for a signal
-        (SIGKILL ends the process; SIGINT asks for the graceful stop and training goes on to it)."""
+        (SIGKILL ends the process; SIGINT or SIGTERM asks for the graceful stop and training goes on to it)."""
         if self.point != (episode, slot):
             return
         if self.marker is not None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
 import time
 import tomllib
@@ -47,10 +48,9 @@ def _on_sigint(signum: int, frame: Any) -> None:
 
 
 def _init_local_worker() -> None:
-    """Pool initializer: the SIGINT policy above, one torch thread."""
-    import signal  # noqa: PLC0415
-
+    """Pool initializer: the SIGINT policy above, for SIGTERM too (an idle worker must not die of it); one torch thread."""
     signal.signal(signal.SIGINT, _on_sigint)
+    signal.signal(signal.SIGTERM, _on_sigint)
     _limit_threads(1)
 
 
@@ -165,9 +165,18 @@ class LocalBackend:
         except Exception as exc:  # BrokenProcessPool: the worker process died
             return {"status": "failed", "error": f"worker process died ({_first_line(exc)})"}
 
+    def _workers(self) -> list[Any]:
+        return list(getattr(self._pool, "_processes", {}).values())  # no public API for the worker processes
+
+    def stop_gracefully(self) -> None:
+        """SIGTERM to every worker: a training trial checkpoints after its current episode and returns."""
+        for p in self._workers():
+            with contextlib.suppress(OSError):
+                os.kill(p.pid, signal.SIGTERM)
+
     def close(self, abort: bool = False) -> None:
         if abort:
-            for p in list(getattr(self._pool, "_processes", {}).values()):  # no public API to stop workers
+            for p in self._workers():
                 p.terminate()
         self._pool.shutdown(wait=not abort, cancel_futures=True)
 

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import signal
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from ..config import SCHEMES, to_toml
 from ..errors import InputFileError, UavsecError
@@ -130,7 +131,8 @@ def _execute(out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial],
     run = _Schedule(out, spec, trials, todo, meta, be, configs, progress)
     aborted = False
     try:
-        run.loop()
+        with _sigterm_stops(run):
+            run.loop()
     except KeyboardInterrupt:
         aborted = True
     finally:
@@ -138,6 +140,27 @@ def _execute(out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial],
     if aborted:
         raise KeyboardInterrupt
     return run.stopping
+
+
+@contextlib.contextmanager
+def _sigterm_stops(run: "_Schedule") -> Iterator[None]:
+    """SIGTERM to the sweep (``kill PID``; a background sweep ignores Ctrl-C) is its first Ctrl-C, told to the
+    workers too: the running trials checkpoint after their current episode and go back to pending.
+    A second SIGTERM changes nothing (SIGKILL stops at once)."""
+    def on_term(signum: int, frame: Any) -> None:
+        if not run.stopping:
+            run.forward_stop = True
+            raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, on_term)
+    except ValueError:  # not the main thread: no handler
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _open_backend(backend: str, workers: int | None, address: str | None, configs: dict[str, Any]) -> Any:
@@ -167,6 +190,7 @@ class _Schedule:
         self.bar = _progress(sum(t.episodes for t in trials),
                              sum(min(self.seen[t.name], t.episodes) for t in trials), progress)
         self.stopping = False
+        self.forward_stop = False   # the stop came by SIGTERM to this process only: tell the workers
 
     def _save(self) -> None:
         write_sweep_file(self.out, self.spec, self.trials, self.meta)
@@ -235,6 +259,8 @@ class _Schedule:
         if isinstance(self.be, RayBackend):
             for handle in self.inflight:
                 self.be._ray.cancel(handle)
+        elif self.forward_stop:
+            self.be.stop_gracefully()
 
     def close(self, aborted: bool) -> None:
         """Trials still in flight go back to pending (resumable); the backend closes (at once if ``aborted``)."""
