@@ -149,12 +149,12 @@ def test_markdown_table():
 def test_claims_per_seed_pair_seed_s_of_every_scheme():
     """Seed 0 is paper-like, seed 1 has SCTPD at 8 m/s and Ben2's fairness at Ben1's: the
     averaged speed (11.5 and 8 -> 9.75) still holds, fairness holds on seed 0 only, and a seed
-    that one scheme lacks is not judged alone."""
+    that only Ben1 has (7) checks no claim, so it counts nowhere."""
     seeds = {"sctpd": {0: table("sctpd", avg_speed=11.5), 1: table("sctpd", avg_speed=8.0)},
              "ben1": {0: table("ben1"), 1: table("ben1"), 7: table("ben1")},
              "ben2": {0: table("ben2"), 1: table("ben2", avg_fairness=0.6)}}
     per = evaluate_claims_per_seed(seeds)
-    assert sorted(per) == [0, 1]
+    assert sorted(per) == [0, 1, 7] and not any(c.checked for c in per[7])
     assert all(c.held for c in per[0])
     assert held(per[1]) == {**{i: True for i in range(1, 9)}, 2: False, 4: False}
     md = claims_report(seeds).strip().splitlines()
@@ -164,6 +164,20 @@ def test_claims_per_seed_pair_seed_s_of_every_scheme():
     assert md[2].endswith("| 2/2 (seed 0, 1) |")
     one = claims_report({s: {0: m[0]} for s, m in seeds.items()}).splitlines()[0]
     assert one == "| # | Claim (paper, Sec. IV) | Result | Measured |"  # one seed: no per-seed column
+
+
+def test_comparisons_on_the_seeds_every_scheme_has():
+    """SCTPD on seeds 0 and 1, the benchmarks on seed 0 only (a sweep half-way): claims 4-8 count
+    SCTPD's two seeds; claims 1-3 are judged on seed 0 alone, where SCTPD's FST (900) beats Ben2's
+    (700), though its mean over both seeds (-50) would not."""
+    seeds = {"sctpd": {0: table("sctpd"), 1: table("sctpd", fst_mbit=-1000.0, avg_speed=8.0)},
+             "ben1": {0: table("ben1", fst_mbit=-2000.0)}, "ben2": {0: table("ben2")}}
+    assert not evaluate_claims({s: list(m.values()) for s, m in seeds.items()})[2].held  # the unpaired mean
+    md = claims_report(seeds).strip().splitlines()
+    assert md[4].startswith("| 3 | FST") and "| held |" in md[4] and "SCTPD 900 Mbit" in md[4]
+    assert "[seed 0, which every scheme has]" in md[4] and md[4].endswith("| 1/1 (seed 0) |")
+    assert md[5].startswith("| 4 |") and md[5].endswith("| 1/2 (seed 0) |")   # SCTPD's seeds 0 and 1
+    assert md[9].startswith("| 8 |") and md[9].endswith("| 2/2 (seed 0, 1) |")
 
 
 def test_claims_command_on_the_committed_runs(tmp_path):

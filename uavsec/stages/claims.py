@@ -2,7 +2,8 @@
 
 Input: ``scheme -> [metrics.csv table of each seed]`` (columns of
 :func:`uavsec.stages.metrics.metric_columns`). Several seeds are averaged episode by episode (over
-the episodes every seed has) before anything else. "Last 10%" / "first 10%" are the last /
+the episodes every seed has) before anything else; in :func:`claims_report` the comparisons
+(claims 1-3) average only the seeds every scheme has, so they compare schemes on the same seeds. "Last 10%" / "first 10%" are the last /
 first ceil(0.1 * episodes) episodes (at least one). Claims 4-8 are judged on one scheme
 (SCTPD, as the paper's Figs. 4-6 and 10), the others on all three schemes.
 
@@ -227,33 +228,54 @@ def evaluate_claims(metrics: Metrics, scheme: str = "sctpd") -> list[Claim]:
 
 def evaluate_claims_per_seed(metrics: Mapping[str, Mapping[int, pd.DataFrame]],
                              scheme: str = "sctpd") -> dict[int, list[Claim]]:
-    """The eight claims on each seed alone (seed s of every scheme together), for the seeds
-    that every scheme has: how robust a seed-averaged verdict is."""
-    per = [set(m) for m in metrics.values() if m]
-    seeds = sorted(set.intersection(*per)) if per else []
-    return {seed: evaluate_claims({s: [m[seed]] for s, m in metrics.items() if m}, scheme) for seed in seeds}
+    """The eight claims on each seed alone (seed s of every scheme that has it): how robust a
+    seed-averaged verdict is. A claim whose schemes lack seed s is "not checked" on it, so
+    SCTPD's seeds count for claims 4-8 even while a benchmark has fewer."""
+    seeds = sorted(set().union(*(set(m) for m in metrics.values() if m)))
+    return {seed: evaluate_claims({s: [m[seed]] for s, m in metrics.items() if m and seed in m}, scheme)
+            for seed in seeds}
 
 
 def claims_markdown(claims: Sequence[Claim], per_seed: Mapping[int, Sequence[Claim]] | None = None) -> str:
     """The claims as a Markdown table: number, claim, held / not held, measured numbers; with
-    ``per_seed`` (several seeds) also the seeds on which each claim holds alone."""
+    ``per_seed`` (several seeds) also, per claim, on how many of the seeds it was checked on it holds alone."""
     seeds = sorted(per_seed) if per_seed and len(per_seed) > 1 else []
     head = "| # | Claim (paper, Sec. IV) | Result | Measured |" + (" Held per seed |" if seeds else "")
     lines = [head, "|---|---|---|---|" + ("---|" if seeds else "")]
     for i, c in enumerate(claims):
         ev = c.evidence.replace("|", "\\|")
         row = f"| {c.id} | {c.text} | {'held' if c.held else 'not held' if c.checked else 'not checked'} | {ev} |"
-        if seeds and not c.checked:
+        checked = [s for s in seeds if per_seed[s][i].checked] if c.checked else []
+        if seeds and not checked:
             row += " - |"
         elif seeds:
-            held = [s for s in seeds if per_seed[s][i].held]
-            row += f" {len(held)}/{len(seeds)}" + (f" (seed {', '.join(map(str, held))})" if held else "") + " |"
+            held = [s for s in checked if per_seed[s][i].held]
+            row += f" {len(held)}/{len(checked)}" + (f" (seed {', '.join(map(str, held))})" if held else "") + " |"
         lines.append(row)
     return "\n".join(lines) + "\n"
 
 
+COMPARISONS = (1, 2, 3)   # the claims that compare schemes: judged on the seeds they all have
+
+
+def _paired_comparisons(seed_tables: Mapping[str, Mapping[int, pd.DataFrame]], claims: list[Claim],
+                        scheme: str) -> list[Claim]:
+    """Claims 1-3 again on only the seeds every scheme has, when the schemes have different seeds:
+    SCTPD's mean over seeds 0-4 against a benchmark's over seed 0 would compare seeds, not schemes."""
+    present = [set(m) for s, m in seed_tables.items() if s in SCHEMES and m]
+    common = sorted(set.intersection(*present)) if len(present) == len(SCHEMES) else []
+    if not common or all(p == set(common) for p in present):
+        return claims
+    paired = evaluate_claims({s: [m[x] for x in common] for s, m in seed_tables.items() if m}, scheme)
+    note = f" [seed{'s' if len(common) > 1 else ''} {', '.join(map(str, common))}, which every scheme has]"
+    return [Claim(p.id, p.text, p.held, p.evidence + note) if p.id in COMPARISONS else c
+            for c, p in zip(claims, paired)]
+
+
 def claims_report(seed_tables: Mapping[str, Mapping[int, pd.DataFrame]], scheme: str = "sctpd") -> str:
     """The Markdown claims table of ``scheme -> seed -> metrics table``: claims judged on the
-    seed-averaged curves, plus (several seeds) on which seeds each holds alone."""
+    seed-averaged curves (claims 1-3 on the seeds every scheme has), plus (several seeds) on which
+    seeds each holds alone."""
     averaged = evaluate_claims({s: list(m.values()) for s, m in seed_tables.items()}, scheme)
+    averaged = _paired_comparisons(seed_tables, averaged, scheme)
     return claims_markdown(averaged, evaluate_claims_per_seed(seed_tables, scheme))
