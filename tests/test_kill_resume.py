@@ -132,15 +132,14 @@ def test_sigkill_at_random_moment_then_resume_equals_uninterrupted(reference: Pa
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("stop", [[signal.SIGINT], [signal.SIGTERM, signal.SIGTERM]], ids=["sigint", "sigterm-twice"])
-def test_graceful_stop_checkpoints_then_resume_equals_uninterrupted(stop: list[int], reference: Path,
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_graceful_stop_checkpoints_then_resume_equals_uninterrupted(stop: int, reference: Path,
                                                                      tmp_path: Path) -> None:
-    """Ctrl-C, or SIGTERM (also twice: it never escalates): the current episode is finished and
-    checkpointed, the command exits 130 with a hint, and ``--resume`` ends where the uninterrupted run ends."""
+    """Ctrl-C or SIGTERM: the current episode is finished and checkpointed, the command exits 130
+    with a hint, and ``--resume`` ends where the uninterrupted run ends."""
     run = tmp_path / "run"
     proc = train_held_at(run, 5, 3)           # episode 5 is off the checkpoint_every = 2 grid
-    for sig in stop:
-        proc.send_signal(sig)
+    proc.send_signal(stop)
     out, err = proc.communicate(timeout=WAIT_S)
     assert proc.returncode == 130, err      # a graceful stop, reported as an interruption
     assert "Traceback" not in err and "--resume" in err
@@ -151,6 +150,19 @@ def test_graceful_stop_checkpoints_then_resume_equals_uninterrupted(stop: list[i
     assert not (run / "policy.pt").exists()
     resume(run)
     assert_equal_runs(reference, run)
+
+
+def test_sigterm_never_escalates_a_second_ctrl_c_does() -> None:
+    """The handler itself (two signals sent at once are merged by the kernel, so a process test cannot
+    tell one SIGTERM from two): SIGTERM after SIGTERM stays a graceful request, Ctrl-C after it stops at once."""
+    from uavsec.stages.train import _GracefulInterrupt
+
+    stop = _GracefulInterrupt()
+    stop._handle(signal.SIGTERM, None)
+    stop._handle(signal.SIGTERM, None)
+    assert stop.requested
+    with pytest.raises(KeyboardInterrupt):
+        stop._handle(signal.SIGINT, None)
 
 
 @pytest.mark.slow

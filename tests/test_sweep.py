@@ -377,6 +377,11 @@ def test_collect_copies_done_trials_small_files_only(local_sweep: Path, tmp_path
     assert collect_results(src, dest) == []
     assert json.loads((dest / "sweep.json").read_text())["trials"][0]["status"] == "done"
     assert (dest / "tour").is_dir()
+    # a trial that says done but lacks a file is not copied (the collected copy stays)
+    data["trials"][0]["status"] = "done"
+    (src / "sweep.json").write_text(json.dumps(data))
+    (src / first / "clusters.json").unlink()
+    assert collect_results(src, dest) == [] and (dest / first / "clusters.json").exists()
     # refusals: the sweep itself, a folder of something else, another sweep's collection
     with pytest.raises(UavsecError, match="the sweep itself"):
         collect_results(src, src)
@@ -436,6 +441,18 @@ def test_a_worker_interrupted_mid_trial_starts_no_other(tmp_path: Path, monkeypa
     assert (first["status"], second["status"]) == ("pending", "pending")
     assert second["error"] == "interrupted before it started"
 
+
+
+def test_a_busy_worker_stops_its_trial_on_the_first_signal_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stop sent to a worker and to its group arrives twice: the second must not land in the clean-up."""
+    from uavsec.sweep import backends
+
+    monkeypatch.setitem(backends._WORKER, "busy", True)
+    monkeypatch.setitem(backends._WORKER, "stop", False)
+    with pytest.raises(KeyboardInterrupt):
+        backends._on_sigint(15, None)
+    backends._on_sigint(15, None)
+    assert backends._WORKER["stop"]
 
 
 @pytest.mark.slow

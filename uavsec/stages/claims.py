@@ -212,18 +212,29 @@ def claim_arrival(tables: Sequence[pd.DataFrame], name: str) -> Claim:
     return Claim(8, TEXTS[8], bool(frac >= ARRIVAL_MIN - EPS), ev + f" (needed >= {100 * ARRIVAL_MIN:.0f}%)")
 
 
-def evaluate_claims(metrics: Metrics, scheme: str = "sctpd") -> list[Claim]:
-    """The eight claims, in order; claims 4-8 judged on ``scheme``'s runs."""
-    metrics = {s: list(t) for s, t in metrics.items() if t is not None and len(t)}
-    out = [_order_claim(1, metrics, "avg_cum_secrecy_mbit", ("ben1", "sctpd", "ben2"), " Mbit"),
-           claim_fairness(metrics),
-           _order_claim(3, metrics, "fst_mbit", ("sctpd", "ben2", "ben1"), " Mbit")]
-    tables = metrics.get(scheme)
+def _present(metrics: Metrics) -> dict[str, list[pd.DataFrame]]:
+    return {s: list(t) for s, t in metrics.items() if t is not None and len(t)}
+
+
+def comparison_claims(metrics: Metrics) -> list[Claim]:
+    """Claims 1-3, which compare the three schemes."""
+    metrics = _present(metrics)
+    return [_order_claim(1, metrics, "avg_cum_secrecy_mbit", ("ben1", "sctpd", "ben2"), " Mbit"),
+            claim_fairness(metrics),
+            _order_claim(3, metrics, "fst_mbit", ("sctpd", "ben2", "ben1"), " Mbit")]
+
+
+def scheme_claims(metrics: Metrics, scheme: str = "sctpd") -> list[Claim]:
+    """Claims 4-8, judged on ``scheme``'s runs alone."""
+    tables = _present(metrics).get(scheme)
     name = LABEL.get(scheme, scheme)
     checks = (claim_speed, claim_accel, claim_distance, claim_losses, claim_arrival)
-    for cid, check in zip(range(4, 9), checks):
-        out.append(check(tables, name) if tables else _missing(cid, [scheme]))
-    return out
+    return [check(tables, name) if tables else _missing(cid, [scheme]) for cid, check in zip(range(4, 9), checks)]
+
+
+def evaluate_claims(metrics: Metrics, scheme: str = "sctpd") -> list[Claim]:
+    """The eight claims, in order; claims 4-8 judged on ``scheme``'s runs."""
+    return comparison_claims(metrics) + scheme_claims(metrics, scheme)
 
 
 def evaluate_claims_per_seed(metrics: Mapping[str, Mapping[int, pd.DataFrame]],
@@ -255,27 +266,23 @@ def claims_markdown(claims: Sequence[Claim], per_seed: Mapping[int, Sequence[Cla
     return "\n".join(lines) + "\n"
 
 
-COMPARISONS = (1, 2, 3)   # the claims that compare schemes: judged on the seeds they all have
-
-
-def _paired_comparisons(seed_tables: Mapping[str, Mapping[int, pd.DataFrame]], claims: list[Claim],
-                        scheme: str) -> list[Claim]:
-    """Claims 1-3 again on only the seeds every scheme has, when the schemes have different seeds:
-    SCTPD's mean over seeds 0-4 against a benchmark's over seed 0 would compare seeds, not schemes."""
+def paired_comparison_claims(seed_tables: Mapping[str, Mapping[int, pd.DataFrame]]) -> list[Claim]:
+    """Claims 1-3 on the seed-averaged curves of only the seeds every scheme has, when the schemes
+    have different seeds: SCTPD's mean over seeds 0-4 against a benchmark's over seed 0 alone would
+    compare seeds, not schemes. The evidence then names those seeds."""
     present = [set(m) for s, m in seed_tables.items() if s in SCHEMES and m]
     common = sorted(set.intersection(*present)) if len(present) == len(SCHEMES) else []
     if not common or all(p == set(common) for p in present):
-        return claims
-    paired = evaluate_claims({s: [m[x] for x in common] for s, m in seed_tables.items() if m}, scheme)
+        return comparison_claims({s: list(m.values()) for s, m in seed_tables.items()})
+    paired = comparison_claims({s: [m[x] for x in common] for s, m in seed_tables.items() if m})
     note = f" [seed{'s' if len(common) > 1 else ''} {', '.join(map(str, common))}, which every scheme has]"
-    return [Claim(p.id, p.text, p.held, p.evidence + note) if p.id in COMPARISONS else c
-            for c, p in zip(claims, paired)]
+    return [Claim(c.id, c.text, c.held, c.evidence + note) for c in paired]
 
 
 def claims_report(seed_tables: Mapping[str, Mapping[int, pd.DataFrame]], scheme: str = "sctpd") -> str:
     """The Markdown claims table of ``scheme -> seed -> metrics table``: claims judged on the
     seed-averaged curves (claims 1-3 on the seeds every scheme has), plus (several seeds) on which
     seeds each holds alone."""
-    averaged = evaluate_claims({s: list(m.values()) for s, m in seed_tables.items()}, scheme)
-    averaged = _paired_comparisons(seed_tables, averaged, scheme)
+    averaged = (paired_comparison_claims(seed_tables)
+                + scheme_claims({s: list(m.values()) for s, m in seed_tables.items()}, scheme))
     return claims_markdown(averaged, evaluate_claims_per_seed(seed_tables, scheme))

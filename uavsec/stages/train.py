@@ -109,7 +109,7 @@ class _GracefulInterrupt:
 
     def __exit__(self, *exc: Any) -> None:
         for sig, old in self._old.items():
-            signal.signal(sig, old)
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
 
 def resolve_run_config(cfg: Config) -> tuple[Config, str | None]:

@@ -41,16 +41,21 @@ _WORKER = {"busy": False, "stop": False}
 
 
 def _on_sigint(signum: int, frame: Any) -> None:
-    """Busy outside train()'s loop (setup, evaluation): stop the trial; idle: remember, start nothing more."""
-    if _WORKER["busy"]:
-        raise KeyboardInterrupt
+    """Busy outside train()'s loop (setup, evaluation): stop the trial; idle: remember, start nothing more.
+    Only the first signal stops the trial: a second (a stop sent to the worker and to its group) must not
+    land in the first one's clean-up."""
+    first = not _WORKER["stop"]
     _WORKER["stop"] = True
+    if _WORKER["busy"] and first:
+        raise KeyboardInterrupt
 
 
 def _init_local_worker() -> None:
-    """Pool initializer: the SIGINT policy above, for SIGTERM too (an idle worker must not die of it); one torch thread."""
+    """Pool initializer: the SIGINT policy above, for SIGTERM too (an idle worker must not die of it); one torch
+    thread. SIGTERM arrives blocked (:meth:`LocalBackend.submit`) and is unblocked once the handlers are in."""
     signal.signal(signal.SIGINT, _on_sigint)
     signal.signal(signal.SIGTERM, _on_sigint)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     _limit_threads(1)
 
 
@@ -145,14 +150,20 @@ class LocalBackend:
         return ProcessPoolExecutor(self.capacity, mp_context=self._ctx, initializer=_init_local_worker)
 
     def submit(self, task: dict, gpus: float = 0) -> Any:
+        """Workers start inside submit (spawn) and inherit the signal mask: SIGTERM stays blocked in them
+        until their initializer has its handler in (before, it would kill the worker and break the pool)."""
         from concurrent.futures.process import BrokenProcessPool  # noqa: PLC0415
 
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
         try:
-            return self._pool.submit(run_trial, task)
-        except BrokenProcessPool:  # a worker died (e.g. killed for memory): start a fresh pool
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = self._new_pool()
-            return self._pool.submit(run_trial, task)
+            try:
+                return self._pool.submit(run_trial, task)
+            except BrokenProcessPool:  # a worker died (e.g. killed for memory): start a fresh pool
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+                return self._pool.submit(run_trial, task)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def wait(self, handles: Sequence[Any], timeout: float) -> list[Any]:
         from concurrent.futures import FIRST_COMPLETED, wait  # noqa: PLC0415
@@ -166,7 +177,8 @@ class LocalBackend:
             return {"status": "failed", "error": f"worker process died ({_first_line(exc)})"}
 
     def _workers(self) -> list[Any]:
-        return list(getattr(self._pool, "_processes", {}).values())  # no public API for the worker processes
+        """The pool's worker processes (concurrent.futures has no public API for them)."""
+        return list(getattr(self._pool, "_processes", {}).values())
 
     def stop_gracefully(self) -> None:
         """SIGTERM to every worker: a training trial checkpoints after its current episode and returns."""
@@ -177,7 +189,7 @@ class LocalBackend:
     def close(self, abort: bool = False) -> None:
         if abort:
             for p in self._workers():
-                p.terminate()
+                p.kill()  # SIGKILL: SIGTERM is a graceful stop for the workers
         self._pool.shutdown(wait=not abort, cancel_futures=True)
 
 

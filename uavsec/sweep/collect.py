@@ -13,10 +13,10 @@ import shutil
 from pathlib import Path
 
 from ..errors import InputFileError, UavsecError
-from ..runfiles.atomic import atomic_dir, write_text_atomic
+from ..runfiles.atomic import atomic_dir, check_folder, write_text_atomic
 from ..runfiles.runs import RunFiles
 from .spec import SWEEP_FILE, SweepSpec
-from .store import read_sweep_file, trial_state
+from .store import load_spec, read_sweep_file, trial_state
 from .summary import summarize
 
 
@@ -25,11 +25,15 @@ def _small_files(run: RunFiles) -> list[Path]:
     return [run.config, run.clusters, run.metrics, run.policy, run.episode_log, run.summary]
 
 
+def _collectable(trial: Path) -> bool:
+    """Done (a policy and its current evaluation), with every small file there."""
+    return trial_state(trial) == "done" and all(p.exists() for p in _small_files(RunFiles(trial)))
+
+
 def _copy_trial(src: Path, dest: Path) -> None:
     """Replace DEST/<trial> by the trial's small files, all at once; mtimes kept (eval stays current)."""
     with atomic_dir(dest, force=True) as tmp:
-        s, d = RunFiles(src), RunFiles(tmp)
-        for a, b in zip(_small_files(s), _small_files(d)):
+        for a, b in zip(_small_files(RunFiles(src)), _small_files(RunFiles(tmp))):
             b.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(a, b)
 
@@ -38,26 +42,24 @@ def _check_dest(src: Path, dest: Path, spec: SweepSpec) -> dict[str, dict]:
     """DEST is new, empty, or an earlier collection of this sweep; returns its trial records by name."""
     if dest.resolve() == src.resolve():
         raise UavsecError(f"{dest}: is the sweep itself; collect into another folder")
-    if dest.exists() and not dest.is_dir():
-        raise UavsecError(f"{dest}: is a file, but the collection needs a folder here")
+    check_folder(dest, "the collection")
     if not (dest / SWEEP_FILE).exists():
         if dest.exists() and any(dest.iterdir()):
             raise UavsecError(f"{dest}: not empty and holds no {SWEEP_FILE}; collect into a new folder")
         return {}
-    old = read_sweep_file(dest)
-    try:
-        old_spec = SweepSpec.from_json(old["spec"])
-    except (KeyError, TypeError, ValueError):
-        raise InputFileError(f"{dest / SWEEP_FILE}: spec is incomplete") from None
+    old_spec = load_spec(dest)
     if not spec.extends(old_spec):
-        raise UavsecError(f"{dest}: holds the results of another sweep ({old_spec.describe()}); "
+        raise UavsecError(f"{dest}: holds the results of another sweep ({spec.difference(old_spec)}); "
                           "collect into a new folder")
-    return {t["name"]: t for t in old.get("trials", [])}
+    return {t["name"]: t for t in read_sweep_file(dest).get("trials", []) if isinstance(t, dict)}
 
 
-def _unfinished(record: dict) -> dict:
-    """A trial that is not done reads pending in the collection (its partial state stays behind)."""
-    return record | {"status": "pending", "error": None}
+def _trial_name(src: Path, i: int, record: object) -> str:
+    """A trial's folder name from sweep.json, refused if it is not a plain name inside the sweep."""
+    name = record.get("name") if isinstance(record, dict) else None
+    if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
+        raise InputFileError(f"{src / SWEEP_FILE}: trials[{i}]: name {name!r} is not a trial folder name")
+    return name
 
 
 def collect_results(sweep_dir: str | Path, dest: str | Path) -> list[str]:
@@ -69,24 +71,20 @@ def collect_results(sweep_dir: str | Path, dest: str | Path) -> list[str]:
     Returns the names of the trials copied now.
     """
     src, dest = Path(sweep_dir), Path(dest)
-    data = read_sweep_file(src)
-    try:
-        spec = SweepSpec.from_json(data["spec"])
-    except (KeyError, TypeError, ValueError):
-        raise InputFileError(f"{src / SWEEP_FILE}: spec is incomplete") from None
+    data, spec = read_sweep_file(src), load_spec(src)
     old = _check_dest(src, dest, spec)
+    names = [_trial_name(src, i, r) for i, r in enumerate(data["trials"])]
     dest.mkdir(parents=True, exist_ok=True)
     copied, records = [], []
-    for rec in data["trials"]:
-        name = rec["name"]
-        if rec.get("status") == "done" and trial_state(src / name) == "done":
+    for name, rec in zip(names, data["trials"]):
+        if rec.get("status") == "done" and _collectable(src / name):
             _copy_trial(src / name, dest / name)
             copied.append(name)
             records.append(rec)
-        elif old.get(name, {}).get("status") == "done" and trial_state(dest / name) == "done":
+        elif old.get(name, {}).get("status") == "done" and _collectable(dest / name):
             records.append(old[name])
-        else:
-            records.append(_unfinished(rec))
+        else:  # not done: pending in the collection (its partial state stays behind)
+            records.append(rec | {"status": "pending", "error": None})
     write_text_atomic(dest / SWEEP_FILE, json.dumps(data | {"trials": records}, indent=1) + "\n")
     summarize(dest)
     return copied

@@ -94,8 +94,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, backend: str = "local", w
     """Run (or continue) every trial of ``spec`` under ``out_dir``; writes sweep.json, summary.csv, aggregate.csv.
 
     Done trials are skipped, interrupted ones resume from their checkpoints, failed ones are retried.
-    Ctrl-C once: running trials checkpoint after their current episode and the sweep stops (resumable);
-    twice: stop at once.
+    Ctrl-C once, or SIGTERM (passed on to the local workers): running trials checkpoint after their
+    current episode and the sweep stops (resumable); Ctrl-C twice: stop at once.
     """
     out = Path(out_dir).resolve()
     if out.exists() and not out.is_dir():
@@ -146,11 +146,10 @@ def _execute(out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial],
 def _sigterm_stops(run: "_Schedule") -> Iterator[None]:
     """SIGTERM to the sweep (``kill PID``; a background sweep ignores Ctrl-C) is its first Ctrl-C, told to the
     workers too: the running trials checkpoint after their current episode and go back to pending.
-    A second SIGTERM changes nothing (SIGKILL stops at once)."""
+    The handler only raises a flag, which the scheduling loop reads at least once a second (nothing is
+    cut short mid-bookkeeping); more SIGTERMs change nothing (SIGKILL stops at once)."""
     def on_term(signum: int, frame: Any) -> None:
-        if not run.stopping:
-            run.forward_stop = True
-            raise KeyboardInterrupt
+        run.term_requested = True
 
     try:
         old = signal.signal(signal.SIGTERM, on_term)
@@ -160,7 +159,7 @@ def _sigterm_stops(run: "_Schedule") -> Iterator[None]:
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGTERM, old if old is not None else signal.SIG_DFL)
 
 
 def _open_backend(backend: str, workers: int | None, address: str | None, configs: dict[str, Any]) -> Any:
@@ -190,7 +189,7 @@ class _Schedule:
         self.bar = _progress(sum(t.episodes for t in trials),
                              sum(min(self.seen[t.name], t.episodes) for t in trials), progress)
         self.stopping = False
-        self.forward_stop = False   # the stop came by SIGTERM to this process only: tell the workers
+        self.term_requested = False   # set by SIGTERM (:func:`_sigterm_stops`)
 
     def _save(self) -> None:
         write_sweep_file(self.out, self.spec, self.trials, self.meta)
@@ -205,6 +204,8 @@ class _Schedule:
                 for handle in self.be.wait(list(self.inflight), timeout=1.0):
                     self._collect(handle)
                 self._refresh()
+                if self.term_requested and not self.stopping:
+                    self._stop(by_sigterm=True)
             except KeyboardInterrupt:
                 if self.stopping:
                     raise
@@ -251,15 +252,17 @@ class _Schedule:
         self.bar.set_postfix_str(f"trials {counts['done']}/{len(self.trials)} done, {counts['running']} running, "
                                  f"{counts['failed']} failed", refresh=True)
 
-    def _stop(self) -> None:
-        """First Ctrl-C: submit no more; running trials checkpoint after their current episode."""
+    def _stop(self, by_sigterm: bool = False) -> None:
+        """First Ctrl-C or SIGTERM: submit no more; running trials checkpoint after their current episode.
+        A SIGTERM reached this process only, so the local workers are told (a Ctrl-C reached them all)."""
         self.stopping = True
+        again = "SIGKILL" if by_sigterm else "Ctrl-C again"
         self.bar.write(f"interrupted: {len(self.inflight)} running trial(s) checkpoint after their current episode; "
-                       "Ctrl-C again to stop at once")
+                       f"{again} to stop at once")
         if isinstance(self.be, RayBackend):
             for handle in self.inflight:
                 self.be._ray.cancel(handle)
-        elif self.forward_stop:
+        elif by_sigterm:
             self.be.stop_gracefully()
 
     def close(self, aborted: bool) -> None:
