@@ -372,14 +372,19 @@ def test_collect_copies_done_trials_small_files_only(local_sweep: Path, tmp_path
     assert [r["trial"] for r in csv.DictReader((dest / "summary.csv").open()) if r["status"] == "done"] == [first]
     # a trial started over in the sweep keeps its collected copy; other folders in DEST are left alone
     (dest / "tour").mkdir()
-    data["trials"][0]["status"] = "running"
-    (src / "sweep.json").write_text(json.dumps(data))
+    (src / first / "policy.pt").rename(src / "policy.bak")
     assert collect_results(src, dest) == []
     assert json.loads((dest / "sweep.json").read_text())["trials"][0]["status"] == "done"
     assert (dest / "tour").is_dir()
-    # a trial that says done but lacks a file is not copied (the collected copy stays)
-    data["trials"][0]["status"] = "done"
+    (src / "policy.bak").rename(src / first / "policy.pt")
+    # a trial whose files are done is collected before the sweep records it (trained outside the sweep)
+    data["trials"][0] |= {"status": "running", "eval": {}}
     (src / "sweep.json").write_text(json.dumps(data))
+    assert collect_results(src, dest) == [first]
+    record = json.loads((dest / "sweep.json").read_text())["trials"][0]
+    assert record["status"] == "done" and record["eval"]["fst_mbit"] == \
+        json.loads((src / first / "eval" / "summary.json").read_text())["fst_mbit"]
+    # one that lacks a file is not copied (the collected copy stays)
     (src / first / "clusters.json").unlink()
     assert collect_results(src, dest) == [] and (dest / first / "clusters.json").exists()
     # refusals: the sweep itself, a folder of something else, another sweep's collection

@@ -13,9 +13,9 @@ import shutil
 from pathlib import Path
 
 from ..errors import InputFileError, UavsecError
-from ..runfiles.atomic import atomic_dir, check_folder, write_text_atomic
+from ..runfiles.atomic import atomic_dir, check_folder, read_json, write_text_atomic
 from ..runfiles.runs import RunFiles
-from .spec import SWEEP_FILE, SweepSpec
+from .spec import EVAL_METRICS, SWEEP_FILE, SweepSpec
 from .store import load_spec, read_sweep_file, trial_state
 from .summary import summarize
 
@@ -54,6 +54,13 @@ def _check_dest(src: Path, dest: Path, spec: SweepSpec) -> dict[str, dict]:
     return {t["name"]: t for t in read_sweep_file(dest).get("trials", []) if isinstance(t, dict)}
 
 
+def _done_record(record: dict, run: RunFiles) -> dict:
+    """The trial's sweep.json record as done, with its evaluation's numbers (a trial trained or evaluated
+    outside the sweep is done before the sweep has recorded it)."""
+    summary = read_json(run.summary)
+    return record | {"status": "done", "error": None, "eval": {m: float(summary[m]) for m in EVAL_METRICS}}
+
+
 def _trial_name(src: Path, i: int, record: object) -> str:
     """A trial's folder name from sweep.json, refused if it is not a plain name inside the sweep."""
     name = record.get("name") if isinstance(record, dict) else None
@@ -66,7 +73,8 @@ def collect_results(sweep_dir: str | Path, dest: str | Path) -> list[str]:
     """Copy every done trial of ``sweep_dir`` into ``dest`` and write dest's sweep.json and summaries.
 
     Per trial: config.toml, clusters.json, metrics.csv, policy.pt, eval/episode.mcap and
-    eval/summary.json (a few hundred kB). Trials collected earlier and since started over in the
+    eval/summary.json (a few hundred kB). A trial is done when its files say so (a policy and its
+    current evaluation), as for the sweep itself. Trials collected earlier and since started over in the
     sweep keep their collected copy. Other folders in DEST (e.g. a tour) are left alone.
     Returns the names of the trials copied now.
     """
@@ -77,10 +85,10 @@ def collect_results(sweep_dir: str | Path, dest: str | Path) -> list[str]:
     dest.mkdir(parents=True, exist_ok=True)
     copied, records = [], []
     for name, rec in zip(names, data["trials"]):
-        if rec.get("status") == "done" and _collectable(src / name):
+        if _collectable(src / name):   # the files decide, as when the sweep starts (its record may lag)
             _copy_trial(src / name, dest / name)
             copied.append(name)
-            records.append(rec)
+            records.append(_done_record(rec, RunFiles(src / name)))
         elif old.get(name, {}).get("status") == "done" and _collectable(dest / name):
             records.append(old[name])
         else:  # not done: pending in the collection (its partial state stays behind)
