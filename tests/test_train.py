@@ -51,6 +51,24 @@ def test_refuses_to_overwrite(tmp_path: Path) -> None:
     train(tiny(episodes=1), tmp_path / "run", progress=False, force=True)
 
 
+def test_a_folder_being_trained_is_refused(tmp_path: Path) -> None:
+    """Two trainings in one folder would interleave their checkpoints: while one holds the folder's lock,
+    another is refused in one line, also with --force (which must not delete the other's files)."""
+    from uavsec.runfiles.atomic import exclusive_lock
+    from uavsec.stages.train import TRAIN_LOCK
+
+    run = tmp_path / "run"
+    train(tiny(episodes=1), run, progress=False)
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in run.iterdir())
+    with exclusive_lock(run / TRAIN_LOCK, "held by the test"):   # as a training in another process
+        for kwargs in ({"resume": True}, {"force": True}):
+            with pytest.raises(UavsecError, match="another `uavsec train` is training in this folder"):
+                train(tiny(episodes=2), run, progress=False, **kwargs)
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in run.iterdir()) == before
+    train(tiny(episodes=2), run, progress=False, resume=True)   # the lock went with its holder
+    assert len(pd.read_csv(run / "metrics.csv")) == 2
+
+
 def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
     full = train(tiny(episodes=6), tmp_path / "full", progress=False)
     part = train(tiny(episodes=6), tmp_path / "part", progress=False, stop_after=3)

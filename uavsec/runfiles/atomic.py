@@ -115,6 +115,23 @@ def atomic_dir(path: str | Path, force: bool = False) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def exclusive_lock(lock_file: str | Path, busy: str) -> Iterator[None]:
+    """Hold an advisory lock on ``lock_file`` (created if missing) for the block; when another process
+    holds it, one :class:`UavsecError` line ``busy``. The lock goes with the process (also on SIGKILL)."""
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:  # pragma: no cover (not POSIX)
+        yield
+        return
+    with open(lock_file, "a") as fh:   # "a": an existing lock file is not touched
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise UavsecError(busy) from None
+        yield
+
+
 def read_json(path: str | Path, missing: str | None = None) -> Any:
     """The parsed JSON file ``path``; a one-line :class:`InputFileError` naming it if it is
     missing (followed by the hint ``missing``) or is not valid JSON."""

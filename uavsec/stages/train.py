@@ -13,6 +13,7 @@ weights as an uninterrupted one (same seed, same machine, same thread count, sam
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import os
@@ -27,7 +28,7 @@ import numpy as np
 import torch
 
 from .. import __version__
-from ..runfiles.atomic import atomic_path, write_text_atomic
+from ..runfiles.atomic import atomic_path, check_folder, exclusive_lock, write_text_atomic
 from ..model.clustering import save_clustering
 from ..config import Config, to_toml, with_overrides
 from ..env.core import ACT_DIM, NUM_SCALARS, SecureUavEnv
@@ -158,9 +159,27 @@ def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
     if exists and not force:
         raise UavsecError(f"{files.root}: a run already exists; pass --resume to continue it or --force to replace it")
     if force and files.root.exists():
-        shutil.rmtree(files.root)
+        for child in files.root.iterdir():   # all but the lock this process holds
+            if child.name != TRAIN_LOCK:
+                shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
     files.root.mkdir(parents=True, exist_ok=True)
     return cfg, False
+
+
+TRAIN_LOCK = ".train.lock"
+
+
+def _training_lock(files: RunFiles, resume: bool) -> contextlib.AbstractContextManager[None]:
+    """One training per run directory at a time: a second `uavsec train` (or sweep trial) on a folder
+    being trained would interleave two runs' checkpoints. A folder that does not exist yet is created
+    here unless resuming (then it is refused as missing, below)."""
+    if not files.root.is_dir():
+        if resume:
+            return contextlib.nullcontext()
+        check_folder(files.root, "the run")
+        files.root.mkdir(parents=True, exist_ok=True)
+    return exclusive_lock(files.root / TRAIN_LOCK, f"{files.root}: another `uavsec train` is training in this "
+                                                    "folder; wait for it to end, or use another --out")
 
 
 def resume_defaults(run_dir: str | Path | None, scheme: str | None, episodes: int | None,
@@ -278,6 +297,13 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     simulate an interruption); ``notify`` receives one-line notes for the user.
     """
     files = RunFiles(Path(run_dir))
+    with _training_lock(files, resume):
+        return _train(cfg, files, resume, force, progress, stop_after, notify)
+
+
+def _train(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: bool, stop_after: int | None,
+           notify: Callable[[str], None]) -> Path:
+    """:func:`train` with the run directory locked."""
     cfg, scenario, state = _open_run(cfg, files, resume, force, progress, notify)
     torch.manual_seed(cfg.seed)
     env = SecureUavEnv(cfg, scenario)

@@ -5,11 +5,11 @@ import contextlib
 import datetime as _dt
 import json
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Sequence
 
 from .. import __version__
-from ..runfiles.atomic import write_text_atomic
-from ..errors import InputFileError, UavsecError
+from ..runfiles.atomic import exclusive_lock, write_text_atomic
+from ..errors import InputFileError
 from ..runfiles.runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
 
@@ -33,20 +33,9 @@ def write_sweep_file(sweep_dir: Path, spec: SweepSpec, trials: Sequence[Trial], 
     write_text_atomic(sweep_dir / SWEEP_FILE, json.dumps(data, indent=1) + "\n")
 
 
-@contextlib.contextmanager
-def _sweep_lock(sweep_dir: Path) -> Iterator[None]:
+def _sweep_lock(sweep_dir: Path) -> contextlib.AbstractContextManager[None]:
     """One `uavsec sweep` per directory at a time (sweep.json has a single writer)."""
-    try:
-        import fcntl  # noqa: PLC0415
-    except ImportError:  # pragma: no cover (not POSIX)
-        yield
-        return
-    with open(sweep_dir / ".sweep.lock", "w") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise UavsecError(f"{sweep_dir}: another `uavsec sweep` is running on this directory") from None
-        yield
+    return exclusive_lock(sweep_dir / ".sweep.lock", f"{sweep_dir}: another `uavsec sweep` is running on this directory")
 
 
 
