@@ -102,11 +102,12 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
     with style():
         fig, axes = new_figure(3, 3, PAGE_IN, 2.0)
         for i, (ax, (key, label, fmt)) in enumerate(zip(axes, BENCH_METRICS)):
-            err = table[f"{key}_ci95"].to_numpy(float)
-            bars = ax.bar(x, table[key].to_numpy(float), 0.6, color=[_color(s) for s in schemes],
-                          edgecolor=["k" if not lr else "none" for lr in table["learned"]], lw=0.4,
-                          yerr=np.where(np.isfinite(err), err, 0.0) if np.isfinite(err).any() else None,
-                          capsize=2, error_kw={"lw": 0.7})
+            err, mean = table[f"{key}_ci95"].to_numpy(float), table[key].to_numpy(float)
+            bars = ax.bar(x, mean, 0.6, color=[_color(s) for s in schemes],
+                          edgecolor=["k" if not lr else "none" for lr in table["learned"]], lw=0.4)
+            has = np.isfinite(err)   # one seed (or a plan) has no interval: no whisker, not a zero-width one
+            if has.any():
+                ax.errorbar(x[has], mean[has], yerr=err[has], fmt="none", ecolor="k", capsize=2, lw=0.7)
             for bar, lr in zip(bars, table["learned"]):
                 bar.set_hatch(None if lr else "////")
             ax.bar_label(bars, labels=[fmt.format(v) for v in table[key]], fontsize=5.5, padding=1)
