@@ -23,8 +23,8 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
 
     Claims are judged on the training metrics (metrics.csv) of every scheme's
     runs; several seeds are averaged episode by episode (the comparisons, claims
-    1-3, over the seeds every scheme has), and a last column says on how many of
-    the seeds it could be checked on each claim holds alone. Criteria:
+    1-3, over the seeds every scheme has), and a last column says, of the seeds
+    each claim can be checked on, on how many it holds alone. Criteria:
     `uavsec.stages.claims` docstring and docs/reproduction.md.
 
     \b

@@ -178,6 +178,10 @@ def test_comparisons_on_the_seeds_every_scheme_has():
     assert "[seed 0, which every scheme has]" in md[4] and md[4].endswith("| 1/1 (seed 0) |")
     assert md[5].startswith("| 4 |") and md[5].endswith("| 1/2 (seed 0) |")   # SCTPD's seeds 0 and 1
     assert md[9].startswith("| 8 |") and md[9].endswith("| 2/2 (seed 0, 1) |")
+    # no seed in common: the comparisons are not checked (not judged on unpaired means)
+    apart = claims_report({"sctpd": {0: table("sctpd")}, "ben1": {1: table("ben1")}, "ben2": {2: table("ben2")}})
+    assert "| 1 | Average cumulative secrecy throughput Ben1 > SCTPD > Ben2 | not checked | not checked: no seed " \
+           "that every scheme has | - |" in apart
 
 
 def test_claims_command_on_the_committed_runs(tmp_path):

@@ -455,8 +455,8 @@ def test_a_busy_worker_stops_its_trial_on_the_first_signal_only(monkeypatch: pyt
     monkeypatch.setitem(backends._WORKER, "busy", True)
     monkeypatch.setitem(backends._WORKER, "stop", False)
     with pytest.raises(KeyboardInterrupt):
-        backends._on_sigint(15, None)
-    backends._on_sigint(15, None)
+        backends._on_stop_signal(15, None)
+    backends._on_stop_signal(15, None)
     assert backends._WORKER["stop"]
 
 

@@ -55,12 +55,12 @@ def test_a_folder_being_trained_is_refused(tmp_path: Path) -> None:
     """Two trainings in one folder would interleave their checkpoints: while one holds the folder's lock,
     another is refused in one line, also with --force (which must not delete the other's files)."""
     from uavsec.runfiles.atomic import exclusive_lock
-    from uavsec.stages.train import TRAIN_LOCK
+    from uavsec.runfiles.runs import RunFiles
 
     run = tmp_path / "run"
     train(tiny(episodes=1), run, progress=False)
     before = sorted((p.name, p.stat().st_mtime_ns) for p in run.iterdir())
-    with exclusive_lock(run / TRAIN_LOCK, "held by the test"):   # as a training in another process
+    with exclusive_lock(RunFiles(run).lock, "held by the test"):   # as a training in another process
         for kwargs in ({"resume": True}, {"force": True}):
             with pytest.raises(UavsecError, match="another `uavsec train` is training in this folder"):
                 train(tiny(episodes=2), run, progress=False, **kwargs)

@@ -72,6 +72,7 @@ class RunFiles:
     checkpoint: Path = field(init=False)
     policy: Path = field(init=False)
     eval_dir: Path = field(init=False)
+    lock: Path = field(init=False)   # held by the one `uavsec train` writing here (stages.train)
 
     def __post_init__(self) -> None:
         self.root = Path(self.root)
@@ -81,6 +82,7 @@ class RunFiles:
         self.checkpoint = self.root / "checkpoint.pt"
         self.policy = self.root / "policy.pt"
         self.eval_dir = self.root / EVAL_DIR
+        self.lock = self.root / ".train.lock"
 
     @property
     def episode_log(self) -> Path:

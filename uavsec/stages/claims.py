@@ -3,8 +3,8 @@
 Input: ``scheme -> [metrics.csv table of each seed]`` (columns of
 :func:`uavsec.stages.metrics.metric_columns`). Several seeds are averaged episode by episode (over
 the episodes every seed has) before anything else; in :func:`claims_report` the comparisons
-(claims 1-3) average only the seeds every scheme has, so they compare schemes on the same seeds. "Last 10%" / "first 10%" are the last /
-first ceil(0.1 * episodes) episodes (at least one). Claims 4-8 are judged on one scheme
+(claims 1-3) average only the seeds every scheme has, so they compare schemes on the same seeds.
+"Last 10%" / "first 10%" are the last / first ceil(0.1 * episodes) episodes (at least one). Claims 4-8 are judged on one scheme
 (SCTPD, as the paper's Figs. 4-6 and 10), the others on all three schemes.
 
 Criteria (numbers are the module constants below):
@@ -271,9 +271,12 @@ def paired_comparison_claims(seed_tables: Mapping[str, Mapping[int, pd.DataFrame
     have different seeds: SCTPD's mean over seeds 0-4 against a benchmark's over seed 0 alone would
     compare seeds, not schemes. The evidence then names those seeds."""
     present = [set(m) for s, m in seed_tables.items() if s in SCHEMES and m]
-    common = sorted(set.intersection(*present)) if len(present) == len(SCHEMES) else []
-    if not common or all(p == set(common) for p in present):
+    if len(present) < len(SCHEMES) or all(p == present[0] for p in present):   # a scheme missing, or paired already
         return comparison_claims({s: list(m.values()) for s, m in seed_tables.items()})
+    common = sorted(set.intersection(*present))
+    if not common:
+        return [Claim(cid, TEXTS[cid], False, "not checked: no seed that every scheme has", checked=False)
+                for cid in (1, 2, 3)]
     paired = comparison_claims({s: [m[x] for x in common] for s, m in seed_tables.items() if m})
     note = f" [seed{'s' if len(common) > 1 else ''} {', '.join(map(str, common))}, which every scheme has]"
     return [Claim(c.id, c.text, c.held, c.evidence + note) for c in paired]

@@ -152,21 +152,22 @@ def _reopen_run_dir(cfg: Config, files: RunFiles, notify: Callable[[str], None])
 
 def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
                      notify: Callable[[str], None]) -> tuple[Config, bool]:
-    """Create or reopen the run directory; returns (config to use, whether a checkpoint is resumed)."""
+    """Check a new run's directory (made by :func:`_training_lock`; emptied with ``force``) or reopen a
+    stored one; returns (config to use, whether a checkpoint is resumed)."""
     if resume:
         return _reopen_run_dir(cfg, files, notify)
     exists = files.config.exists() or files.metrics.exists() or files.checkpoint.exists()
     if exists and not force:
         raise UavsecError(f"{files.root}: a run already exists; pass --resume to continue it or --force to replace it")
-    if force and files.root.exists():
-        for child in files.root.iterdir():   # all but the lock this process holds
-            if child.name != TRAIN_LOCK:
-                shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
-    files.root.mkdir(parents=True, exist_ok=True)
+    if force:   # the folder exists (made by _training_lock); all of it goes but the lock this process holds
+        for child in files.root.iterdir():
+            if child == files.lock:
+                continue
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
     return cfg, False
-
-
-TRAIN_LOCK = ".train.lock"
 
 
 def _training_lock(files: RunFiles, resume: bool) -> contextlib.AbstractContextManager[None]:
@@ -178,7 +179,7 @@ def _training_lock(files: RunFiles, resume: bool) -> contextlib.AbstractContextM
             return contextlib.nullcontext()
         check_folder(files.root, "the run")
         files.root.mkdir(parents=True, exist_ok=True)
-    return exclusive_lock(files.root / TRAIN_LOCK, f"{files.root}: another `uavsec train` is training in this "
+    return exclusive_lock(files.lock, f"{files.root}: another `uavsec train` is training in this "
                                                     "folder; wait for it to end, or use another --out")
 
 

@@ -40,7 +40,7 @@ def _limit_threads(n: int = 1) -> None:
 _WORKER = {"busy": False, "stop": False}
 
 
-def _on_sigint(signum: int, frame: Any) -> None:
+def _on_stop_signal(signum: int, frame: Any) -> None:
     """Busy outside train()'s loop (setup, evaluation): stop the trial; idle: remember, start nothing more.
     Only the first signal stops the trial: a second (a stop sent to the worker and to its group) must not
     land in the first one's clean-up."""
@@ -51,10 +51,10 @@ def _on_sigint(signum: int, frame: Any) -> None:
 
 
 def _init_local_worker() -> None:
-    """Pool initializer: the SIGINT policy above, for SIGTERM too (an idle worker must not die of it); one torch
+    """Pool initializer: the stop policy above for SIGINT and SIGTERM (an idle worker must not die of it); one torch
     thread. SIGTERM arrives blocked (:meth:`LocalBackend.submit`) and is unblocked once the handlers are in."""
-    signal.signal(signal.SIGINT, _on_sigint)
-    signal.signal(signal.SIGTERM, _on_sigint)
+    signal.signal(signal.SIGINT, _on_stop_signal)
+    signal.signal(signal.SIGTERM, _on_stop_signal)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     _limit_threads(1)
 

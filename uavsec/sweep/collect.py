@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import InputFileError, UavsecError
 from ..runfiles.atomic import atomic_dir, check_folder, read_json, write_text_atomic
 from ..runfiles.runs import RunFiles
-from .spec import EVAL_METRICS, SWEEP_FILE, SweepSpec
+from .spec import EVAL_METRICS, SWEEP_FILE, SweepSpec, is_trial_name
 from .store import load_spec, read_sweep_file, trial_state
 from .summary import summarize
 
@@ -64,7 +64,7 @@ def _done_record(record: dict, run: RunFiles) -> dict:
 def _trial_name(src: Path, i: int, record: object) -> str:
     """A trial's folder name from sweep.json, refused if it is not a plain name inside the sweep."""
     name = record.get("name") if isinstance(record, dict) else None
-    if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
+    if not is_trial_name(name):
         raise InputFileError(f"{src / SWEEP_FILE}: trials[{i}]: name {name!r} is not a trial folder name")
     return name
 

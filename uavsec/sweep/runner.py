@@ -11,7 +11,7 @@ from typing import Any, Iterator, Sequence
 from ..config import SCHEMES, to_toml
 from ..errors import InputFileError, UavsecError
 from .backends import RayBackend, _episodes_in, default_workers, make_backend
-from .spec import STATUSES, SWEEP_FILE, SweepSpec, Trial
+from .spec import STATUSES, SWEEP_FILE, SweepSpec, Trial, is_trial_name
 from .store import (
     _now,
     _sweep_lock,
@@ -59,7 +59,7 @@ def _prepare_dir(out: Path, spec: SweepSpec, force: bool) -> list[Trial]:
             with contextlib.suppress(InputFileError):
                 names |= {str(r.get("name", "")) for r in read_sweep_file(out)["trials"] if isinstance(r, dict)}
         for name in names:
-            if name and "/" not in name and name not in (".", "..") and (out / name).is_dir():
+            if is_trial_name(name) and (out / name).is_dir():
                 shutil.rmtree(out / name)
         for f in ("summary.csv", "aggregate.csv", SWEEP_FILE):
             (out / f).unlink(missing_ok=True)

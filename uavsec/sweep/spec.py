@@ -112,6 +112,11 @@ def parse_grid(expr: str) -> GridAxis:
     return GridAxis(key, raws, values)
 
 
+def is_trial_name(name: object) -> bool:
+    """A plain folder name inside the sweep directory (what sweep.json may name as a trial)."""
+    return isinstance(name, str) and bool(name) and "/" not in name and name not in (".", "..")
+
+
 def _slug(text: str) -> str:
     """A file-name-safe form of a typed value: quotes and spaces dropped, other odd characters -> '_'."""
     return re.sub(r"[^A-Za-z0-9._,+=-]", "_", text.replace('"', "").replace("'", "").replace(" ", "")) or "_"
