@@ -57,7 +57,8 @@ def _describe(profile: str) -> str:
 def profile_option(default: str | None = None) -> Callable[[Callable], Callable]:
     """``--profile quick|paper``: named training settings, described from ``PROFILES`` so the help cannot drift."""
     tail = f" [default: {default}]" if default else " Default: the config's own settings (train.episodes = 1000)."
-    text = "; ".join(_describe(p) for p in PROFILES) + " (quick: minutes, a smoke test; paper: hours)." + tail
+    text = ("; ".join(_describe(p) for p in PROFILES) + " (quick: minutes, a smoke test; paper: hours). A profile's "
+            "fields override --set and the config file (--episodes overrides the profile)." + tail)
     return click.option("--profile", type=click.Choice(list(PROFILES)), default=default, help=text)
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 
 import click
@@ -31,7 +32,8 @@ from .common import config_options, echo_path, precision_option, profile_option
               help="Sweep directory: one run folder per trial + sweep.json, summary.csv, aggregate.csv.")
 @click.option("--force", is_flag=True, help="Start the sweep in --out over (deletes its trials).")
 @click.option("--summary", "summary_dir", type=click.Path(file_okay=False), default=None, metavar="SWEEP_DIR",
-              help="Only (re)write SWEEP_DIR/summary.csv and aggregate.csv and print them.")
+              help="Only (re)write SWEEP_DIR/summary.csv and aggregate.csv and print them, with the pace of the "
+                   "running trials and the time the sweep has left at that pace.")
 @click.option("--collect", "collect_dir", type=click.Path(file_okay=False), default=None, metavar="DEST",
               help="Only copy the done trials of --out, small files only (no checkpoint.pt), into DEST, a "
                    "sweep folder of its own to commit while the sweep runs on; repeat as trials finish.")
@@ -97,8 +99,10 @@ def _print_summary(sw, sweep_dir: Path) -> None:  # noqa: ANN001 (module)
     rows, agg = sw.summarize(sweep_dir)
     grid_keys = [g["key"] for g in sw.read_sweep_file(sweep_dir).get("spec", {}).get("grid", [])]
     done = sum(r["status"] == "done" for r in rows)
-    click.echo(sw.progress_table(rows))
-    click.echo(f"\n{done} of {len(rows)} trial(s) done")
+    now = datetime.now(timezone.utc)
+    click.echo(sw.progress_table(rows, now))
+    left = sw.time_left(rows, now)
+    click.echo(f"\n{done} of {len(rows)} trial(s) done" + (f"; {left}" if left else ""))
     click.echo(sw.aggregate_table(agg, grid_keys))
     echo_path("summary", sweep_dir / "summary.csv")
     echo_path("aggregate", sweep_dir / "aggregate.csv")

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import sys
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import pytest
@@ -198,6 +199,29 @@ def test_summary_and_aggregate_files_from_hand_made_runs(tmp_path: Path) -> None
     assert (tmp_path / "summary.csv").exists()
 
 
+def test_pace_and_time_left_of_running_trials() -> None:
+    now = datetime(2026, 1, 1, 12, 0, 0, tzinfo=timezone.utc)
+
+    def row(status: str, episodes: int, at_start: int | None, started_s_ago: float) -> dict:
+        started = (now - timedelta(seconds=started_s_ago)).isoformat()
+        return {"trial": f"t{episodes}", "status": status, "episodes": episodes, "episodes_target": 50,
+                "episodes_at_start": at_start, "started_at": started}
+
+    rows = [row("running", 30, 10, 100.0),   # 20 episodes in 100 s: 5 s each, 20 left
+            row("running", 30, 0, 300.0),    # 10 s each, 20 left
+            row("pending", 0, 0, 1e4),       # 50 left
+            row("done", 50, 0, 1e4),
+            row("running", 12, 12, 60.0),    # no episode yet in this attempt: no pace
+            row("running", 20, None, 60.0)]  # written by a runner that did not record the start count
+    assert [sw.trial_pace(r, now) for r in rows] == [5.0, 10.0, None, None, None, None]
+    # 20 + 20 + 50 + 38 + 30 = 158 episodes at 7.5 s, two at a time: 592.5 s
+    assert sw.time_left(rows, now) == ("about 10 min left: 158 episode(s) to train at the running trials' "
+                                       "7.5 s per episode, 2 at a time")
+    assert sw.time_left(rows[2:], now) is None
+    table = sw.progress_table(rows, now).splitlines()
+    assert table[1].rstrip().endswith("5.0 s/episode, 2 min left") and table[3].rstrip().endswith("-")
+
+
 def test_bad_metrics_and_missing_sweep_are_one_line(tmp_path: Path) -> None:
     res = run_cli("sweep", "--summary", str(tmp_path))
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "sweep.json: not found" in res.stderr
@@ -315,8 +339,8 @@ def test_local_sweep_resumes_and_skips(local_sweep: Path) -> None:
     for name in (first, second):
         _run_layout_ok(out / name)
     data = json.loads((out / "sweep.json").read_text())
-    assert [(t["name"], t["status"], t["attempts"], t["episodes_done"]) for t in data["trials"]] == \
-        [(first, "done", 2, 2), (second, "done", 1, 2)]
+    assert [(t["name"], t["status"], t["attempts"], t["episodes_done"], t["episodes_at_start"])
+            for t in data["trials"]] == [(first, "done", 2, 2, 1), (second, "done", 1, 2, 0)]
     assert all(t["eval"]["fst_mbit"] > 0 and t["train_s"] > 0 for t in data["trials"])
     summary = list(csv.DictReader((out / "summary.csv").open()))
     ev = json.loads((out / first / "eval" / "summary.json").read_text())

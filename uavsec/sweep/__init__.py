@@ -69,6 +69,8 @@ from .summary import (  # noqa: F401
     progress_table,
     summarize,
     t_quantile_975,
+    time_left,
+    trial_pace,
     trial_summary,
     trial_table,
 )

@@ -219,6 +219,7 @@ class _Schedule:
             task = {"run_dir": str(self.out / t.name), "config_toml": to_toml(cfg), "threads": 1}
             self.inflight[self.be.submit(task, gpus)] = t
             t.status, t.error, t.started_at, t.finished_at = "running", None, _now(), None
+            t.episodes_at_start = _episodes_in(self.out / t.name / "metrics.csv")
             t.attempts += 1
             self._save()
 

@@ -274,6 +274,7 @@ class Trial:
     status: str = "pending"
     error: str | None = None
     episodes_done: int = 0
+    episodes_at_start: int = 0  # metrics.csv rows when the current attempt started (its pace: sweep --summary)
     attempts: int = 0
     started_at: str | None = None
     finished_at: str | None = None
@@ -288,8 +289,8 @@ class Trial:
 
     def merge(self, old: dict) -> None:
         """Carry the bookkeeping of an earlier invocation over (status is re-derived from the files)."""
-        for k in ("status", "error", "episodes_done", "attempts", "started_at", "finished_at", "train_s",
-                  "train_cpu_s", "eval_s", "host", "eval"):
+        for k in ("status", "error", "episodes_done", "episodes_at_start", "attempts", "started_at", "finished_at",
+                  "train_s", "train_cpu_s", "eval_s", "host", "eval"):
             if k in old:
                 setattr(self, k, old[k])
         if self.status not in STATUSES:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import datetime as _dt
 import io
 import math
 from pathlib import Path
@@ -104,7 +105,8 @@ def summarize(sweep_dir: str | Path) -> tuple[list[dict], list[dict]]:
         except (KeyError, TypeError, ValueError) as exc:
             raise InputFileError(f"{sweep_dir / SWEEP_FILE}: trials[{i}] incomplete ({exc.__class__.__name__})") from None
         row |= trial_summary(sweep_dir / row["trial"])
-        row |= {k: t.get(k) for k in ("train_s", "train_cpu_s", "eval_s")}
+        row |= {k: t.get(k) for k in ("train_s", "train_cpu_s", "eval_s", "started_at", "episodes_at_start")}
+        row["episodes_target"] = t.get("episodes")
         rows.append(row)
     cols = ["trial", "scheme", "seed", *grid_keys, "status", "episodes", *SUMMARY_METRICS, "train_s", "train_cpu_s",
             "eval_s"]
@@ -113,6 +115,38 @@ def summarize(sweep_dir: str | Path) -> tuple[list[dict], list[dict]]:
     write_text_atomic(sweep_dir / "summary.csv", _csv_text(rows, cols))
     write_text_atomic(sweep_dir / "aggregate.csv", _csv_text(agg, agg_cols))
     return rows, agg
+
+
+# ---------------------------------------------------------------- pace of a running sweep
+
+def trial_pace(row: dict, now: _dt.datetime) -> float | None:
+    """Seconds per episode of a running trial's current attempt: the time since it started over the episodes
+    logged since. None before its first episode, or in a sweep.json whose runner did not record the start count."""
+    if row.get("status") != "running" or not row.get("started_at") or row.get("episodes_at_start") is None:
+        return None
+    gained = int(row["episodes"]) - int(row["episodes_at_start"])
+    elapsed = (now - _dt.datetime.fromisoformat(row["started_at"])).total_seconds()
+    return elapsed / gained if gained > 0 and elapsed > 0 else None
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds / 60:.0f} min" if seconds < 3600 else f"{seconds / 3600:.1f} h"
+
+
+def _episodes_left(row: dict) -> int:
+    return max(0, int(row.get("episodes_target") or 0) - int(row["episodes"]))
+
+
+def time_left(rows: Sequence[dict], now: _dt.datetime) -> str | None:
+    """One line: the episodes every unfinished trial still has, at the running trials' mean pace, as many at a
+    time as are running now (None while no running trial has a pace)."""
+    paces = [p for r in rows if (p := trial_pace(r, now)) is not None]
+    if not paces:
+        return None
+    left = sum(_episodes_left(r) for r in rows if r["status"] in ("pending", "running"))
+    per_episode = sum(paces) / len(paces)
+    return (f"about {_duration(left * per_episode / len(paces))} left: {left} episode(s) to train at the running trials' "
+            f"{per_episode:.1f} s per episode, {len(paces)} at a time")
 
 
 # ---------------------------------------------------------------- tables for the terminal
@@ -138,11 +172,18 @@ def trial_table(trials: Sequence[Trial]) -> str:
     return "\n".join(_aligned(head, lines) + [f"  {t.name}: {t.error}" for t in trials if t.error])
 
 
-def progress_table(rows: Sequence[dict]) -> str:
-    """Plain-text table of :func:`summarize`'s rows: episodes written so far (metrics.csv), also of running trials."""
-    head = ("trial", "status", "episodes", "train FST (last 10%)", "eval FST")
+def _pace_cell(row: dict, now: _dt.datetime) -> str:
+    pace = trial_pace(row, now)
+    return "-" if pace is None else f"{pace:.1f} s/episode, {_duration(_episodes_left(row) * pace)} left"
+
+
+def progress_table(rows: Sequence[dict], now: _dt.datetime | None = None) -> str:
+    """Plain-text table of :func:`summarize`'s rows: episodes written so far (metrics.csv), also of running trials,
+    and the pace of the running ones since their attempt started."""
+    now = now or _dt.datetime.now(_dt.timezone.utc)
+    head = ("trial", "status", "episodes", "train FST (last 10%)", "eval FST", "pace")
     lines = [[str(r["trial"]), str(r["status"]), str(r["episodes"]), _fmt(r.get("train_fst_mbit")),
-              _fmt(r.get("eval_fst_mbit"))] for r in rows]
+              _fmt(r.get("eval_fst_mbit")), _pace_cell(r, now)] for r in rows]
     return "\n".join(_aligned(head, lines))
 
 
