@@ -222,6 +222,25 @@ def test_pace_and_time_left_of_running_trials() -> None:
     assert table[1].rstrip().endswith("5.0 s/episode, 2 min left") and table[3].rstrip().endswith("-")
 
 
+def test_a_trial_of_a_killed_sweep_is_not_running(tmp_path: Path) -> None:
+    from uavsec.runfiles.atomic import exclusive_lock, lock_is_held
+
+    lock = tmp_path / ".sweep.lock"
+    assert not lock_is_held(lock) and not lock.exists()  # probing creates nothing
+    spec = sw.SweepSpec.build("sctpd", "0", episodes=20)
+    trials = spec.trials()
+    _fake_run(tmp_path / trials[0].name, [1.0, 2.0, 3.0], None)
+    trials[0].status, trials[0].started_at = "running", datetime.now(timezone.utc).isoformat()
+    sw.write_sweep_file(tmp_path, spec, trials, {})
+    assert [r["status"] for r in sw.summarize(tmp_path)[0]] == ["pending"]  # nothing holds the sweep's lock
+    with exclusive_lock(lock, "busy"):
+        assert lock_is_held(lock)
+        rows = sw.summarize(tmp_path)[0]
+        assert [r["status"] for r in rows] == ["running"]
+        assert sw.trial_pace(rows[0], datetime.now(timezone.utc) + timedelta(seconds=30)) == pytest.approx(10.0, rel=0.1)
+    assert not lock_is_held(lock)
+
+
 def test_bad_metrics_and_missing_sweep_are_one_line(tmp_path: Path) -> None:
     res = run_cli("sweep", "--summary", str(tmp_path))
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "sweep.json: not found" in res.stderr

@@ -132,6 +132,23 @@ def exclusive_lock(lock_file: str | Path, busy: str) -> Iterator[None]:
         yield
 
 
+def lock_is_held(lock_file: str | Path) -> bool:
+    """Whether a process holds :func:`exclusive_lock` on ``lock_file`` now (False if the file is missing).
+    Probes with a shared lock, released at once, so it never blocks and never creates the file."""
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:  # pragma: no cover (not POSIX)
+        return False
+    try:
+        with open(lock_file, "rb") as fh:
+            fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+    return False
+
+
 def read_json(path: str | Path, missing: str | None = None) -> Any:
     """The parsed JSON file ``path``; a one-line :class:`InputFileError` naming it if it is
     missing (followed by the hint ``missing``) or is not valid JSON."""

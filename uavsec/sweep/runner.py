@@ -13,6 +13,7 @@ from ..errors import InputFileError, UavsecError
 from .backends import RayBackend, _episodes_in, default_workers, make_backend
 from .spec import STATUSES, SWEEP_FILE, SweepSpec, Trial, is_trial_name
 from .store import (
+    SWEEP_LOCK,
     _now,
     _sweep_lock,
     load_spec,
@@ -71,7 +72,7 @@ def _prepare_dir(out: Path, spec: SweepSpec, force: bool) -> list[Trial]:
             raise UavsecError(f"{out}: holds a different sweep ({diff}); repeat its command (more seeds or "
                               f"schemes extend it), use another --out, or pass --force to start it over")
         old = {str(r.get("name")): r for r in data["trials"] if isinstance(r, dict)}
-    elif out.is_dir() and any(p.name != ".sweep.lock" for p in out.iterdir()):
+    elif out.is_dir() and any(p.name != SWEEP_LOCK for p in out.iterdir()):
         raise UavsecError(f"{out}: exists and is not a sweep (no {SWEEP_FILE}); choose another --out or pass --force")
     for t in trials:
         if t.name in old:

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .. import __version__
-from ..runfiles.atomic import exclusive_lock, write_text_atomic
+from ..runfiles.atomic import exclusive_lock, lock_is_held, write_text_atomic
 from ..errors import InputFileError
 from ..runfiles.runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
@@ -33,9 +33,18 @@ def write_sweep_file(sweep_dir: Path, spec: SweepSpec, trials: Sequence[Trial], 
     write_text_atomic(sweep_dir / SWEEP_FILE, json.dumps(data, indent=1) + "\n")
 
 
+SWEEP_LOCK = ".sweep.lock"
+
+
 def _sweep_lock(sweep_dir: Path) -> contextlib.AbstractContextManager[None]:
     """One `uavsec sweep` per directory at a time (sweep.json has a single writer)."""
-    return exclusive_lock(sweep_dir / ".sweep.lock", f"{sweep_dir}: another `uavsec sweep` is running on this directory")
+    return exclusive_lock(sweep_dir / SWEEP_LOCK, f"{sweep_dir}: another `uavsec sweep` is running on this directory")
+
+
+def sweep_is_running(sweep_dir: str | Path) -> bool:
+    """Whether a `uavsec sweep` holds the directory now; if not, no trial of it is running, whatever
+    sweep.json says (a killed sweep leaves its trials marked running)."""
+    return lock_is_held(Path(sweep_dir) / SWEEP_LOCK)
 
 
 

@@ -11,7 +11,7 @@ from typing import Any, Sequence
 from ..runfiles.atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 from .spec import EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
-from .store import read_sweep_file
+from .store import read_sweep_file, sweep_is_running
 
 
 def _mean_last_tenth(rows: list[dict], column: str) -> float | None:
@@ -93,14 +93,16 @@ def _csv_text(rows: Sequence[dict], columns: Sequence[str]) -> str:
 
 
 def summarize(sweep_dir: str | Path) -> tuple[list[dict], list[dict]]:
-    """Write SWEEP/summary.csv (one row per trial) and aggregate.csv (done trials per scheme x grid point)."""
+    """Write SWEEP/summary.csv (one row per trial) and aggregate.csv (done trials per scheme x grid point).
+    A trial marked running while no `uavsec sweep` holds the directory reads pending (what a re-run makes of it)."""
     sweep_dir = Path(sweep_dir)
     data = read_sweep_file(sweep_dir)
     grid_keys: list[str] = [g["key"] for g in data.get("spec", {}).get("grid", [])]
-    rows = []
+    rows, live = [], sweep_is_running(sweep_dir)
     for i, t in enumerate(data["trials"]):
         try:
-            row = {"trial": t["name"], "scheme": t["scheme"], "seed": int(t["seed"]), "status": t.get("status")}
+            status = t.get("status") if live or t.get("status") != "running" else "pending"  # its sweep was killed
+            row = {"trial": t["name"], "scheme": t["scheme"], "seed": int(t["seed"]), "status": status}
             row |= {k: t.get("grid", {}).get(k) for k in grid_keys}
         except (KeyError, TypeError, ValueError) as exc:
             raise InputFileError(f"{sweep_dir / SWEEP_FILE}: trials[{i}] incomplete ({exc.__class__.__name__})") from None
