@@ -326,6 +326,9 @@ def test_bench_table_and_figure(tmp_path):
     d = bench.bench(summaries, tmp_path)
     assert {p.name for p in d.paths} == {"bench.png", "bench.pdf", "bench.csv", "bench.md"}
     assert len(d.figure.axes) == 3 and all(len(ax.patches) == 3 for ax in d.figure.axes)
+    dots = d.figure.axes[0].collections[-1].get_offsets()  # one per seed, on the scheme with several
+    np.testing.assert_allclose(sorted(dots[:, 1]), [10.0, 20.0, 30.0])
+    assert all(abs(xd) < 0.2 for xd in dots[:, 0])  # on SCTPD's bar, the first
     table = pd.read_csv(tmp_path / "bench.csv")
     assert list(table["scheme"]) == ["sctpd", "ben1", "ben2"]
     row = table.iloc[0]

@@ -93,10 +93,28 @@ def bench_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def seed_values(summaries: Mapping[str, Sequence[dict]]) -> dict[str, dict[str, list[float]]]:
+    """Every seed's value of each bar metric, per scheme: ``{scheme: {metric: [v_seed, ...]}}``."""
+    return {s: {key: [_values(d, f"{s} summary #{i}")[key] for i, d in enumerate(summ)] for key, _, _ in BENCH_METRICS}
+            for s, summ in summaries.items()}
+
+
+def _seed_dots(ax, x: np.ndarray, schemes: Sequence[str], key: str,  # noqa: ANN001 (matplotlib Axes)
+               seeds: Mapping[str, Mapping[str, Sequence[float]]]) -> None:
+    """One dot per seed on the bars of a scheme with several seeds: with 2-5 seeds the points say more than
+    the interval."""
+    for xi, s in zip(x, schemes):
+        vals = list(seeds.get(s, {}).get(key, ()))
+        if len(vals) > 1:
+            ax.scatter(xi + np.linspace(-0.12, 0.12, len(vals)), vals, s=5, c="k", zorder=3, lw=0)
+
+
 def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
-                 formats: Sequence[str] = FORMATS) -> Drawn:
+                 formats: Sequence[str] = FORMATS, seeds: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
+                 ) -> Drawn:
     """Bars of FST, total secrecy throughput and mean fairness per scheme (95% CI whiskers when
-    several seeds), one panel per metric since their units differ."""
+    several seeds, and a dot per seed where ``seeds`` (:func:`seed_values`) has them), one panel per
+    metric since their units differ."""
     schemes = list(table["scheme"])
     x = np.arange(len(schemes))
     with style():
@@ -108,6 +126,7 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
             has = np.isfinite(err)   # one seed (or a plan) has no interval: no whisker, not a zero-width one
             if has.any():
                 ax.errorbar(x[has], mean[has], yerr=err[has], fmt="none", ecolor="k", capsize=2, lw=0.7)
+            _seed_dots(ax, x, schemes, key, seeds or {})
             for bar, lr in zip(bars, table["learned"]):
                 bar.set_hatch(None if lr else "////")
             ax.bar_label(bars, labels=[fmt.format(v) for v in table[key]], fontsize=5.5, padding=1)
@@ -118,8 +137,10 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
             panel_title(ax, i, label.split(" (")[0] + ".")
         n = table["n"].to_numpy(int)
         if (n > 1).any():
-            fig.suptitle(f"Evaluation, mean and 95% CI over n={int(n.min())}-{int(n.max())} seeds"
-                         if n.min() != n.max() else f"Evaluation, mean and 95% CI (n={int(n[0])} seeds)", fontsize=7)
+            dots = ", dots: seeds" if seeds else ""
+            fig.suptitle(f"Evaluation, mean and 95% CI over n={int(n.min())}-{int(n.max())} seeds{dots}"
+                         if n.min() != n.max() else f"Evaluation, mean and 95% CI (n={int(n[0])} seeds{dots})",
+                         fontsize=7)
         if (table["learned"] == 0).any():
             fig.supxlabel("* not learned: reference plans (hatched)", fontsize=6)
         return finish(fig, out_base, formats)
@@ -131,7 +152,7 @@ def bench(summaries: Mapping[str, Sequence[dict]], out_dir: str | Path, *,
     ``references``: ``summary.json`` of not-learned plans (:func:`uavsec.stages.bench.reference_summaries`)."""
     out_dir = Path(out_dir)
     table = bench_table(summaries, references)
-    drawn = bench_figure(table, out_dir / "bench", formats=formats)
+    drawn = bench_figure(table, out_dir / "bench", formats=formats, seeds=seed_values(summaries))
     write_text_atomic(out_dir / "bench.csv", table.to_csv(index=False, float_format="%.6g"))
     write_text_atomic(out_dir / "bench.md", bench_markdown(table))
     drawn.paths += [out_dir / "bench.csv", out_dir / "bench.md"]
