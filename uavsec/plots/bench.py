@@ -59,6 +59,11 @@ def _values(summary: dict, source: str) -> dict[str, float]:
     return out
 
 
+def _seed_values(scheme: str, summaries: Sequence[dict]) -> list[dict[str, float]]:
+    """:func:`_values` of each seed's summary, errors naming the scheme and the summary's index."""
+    return [_values(d, f"{scheme} summary #{i}") for i, d in enumerate(summaries)]
+
+
 def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str, dict] | None = None) -> pd.DataFrame:
     """One row per scheme: learned (1; 0 for the ``references`` rows that follow), n (seeds), then
     ``<metric>`` (mean) and ``<metric>_ci95`` (half-width, NaN for one seed) for FST, total secrecy
@@ -67,7 +72,7 @@ def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str
     groups = [(s, summaries[s], 1) for s in order_schemes(list(summaries))]
     groups += [(name, [d], 0) for name, d in (references or {}).items()]
     for s, summ, learned in groups:
-        vals = [_values(d, f"{s} summary #{i}") for i, d in enumerate(summ)]
+        vals = _seed_values(s, summ)
         row: dict = {"scheme": s, "learned": learned, "n": len(vals)}
         for key, _, _ in BENCH_METRICS + EXTRA:
             mean, half, _ = mean_ci(np.array([v[key] for v in vals]))
@@ -95,7 +100,7 @@ def bench_markdown(table: pd.DataFrame) -> str:
 
 def seed_values(summaries: Mapping[str, Sequence[dict]]) -> dict[str, dict[str, list[float]]]:
     """Every seed's value of each bar metric, per scheme: ``{scheme: {metric: [v_seed, ...]}}``."""
-    return {s: {key: [_values(d, f"{s} summary #{i}")[key] for i, d in enumerate(summ)] for key, _, _ in BENCH_METRICS}
+    return {s: {key: [v[key] for v in _seed_values(s, summ)] for key, _, _ in BENCH_METRICS}
             for s, summ in summaries.items()}
 
 

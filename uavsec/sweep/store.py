@@ -13,6 +13,8 @@ from ..errors import InputFileError
 from ..runfiles.runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial
 
+SWEEP_LOCK = ".sweep.lock"   # held by the one `uavsec sweep` running on the directory
+
 
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
@@ -31,9 +33,6 @@ def write_sweep_file(sweep_dir: Path, spec: SweepSpec, trials: Sequence[Trial], 
     data = {"format": SWEEP_FORMAT, "version": SWEEP_VERSION, "uavsec": __version__, **meta,
             "updated_at": _now(), "spec": spec.to_json(), "trials": [t.record() for t in trials]}
     write_text_atomic(sweep_dir / SWEEP_FILE, json.dumps(data, indent=1) + "\n")
-
-
-SWEEP_LOCK = ".sweep.lock"
 
 
 def _sweep_lock(sweep_dir: Path) -> contextlib.AbstractContextManager[None]:
