@@ -86,7 +86,7 @@ def cli(ctx: click.Context, debug: bool) -> None:
       uavsec cluster --out runs/layout   # K-means of the users, clusters.json + figure
       uavsec train --scheme sctpd        # MADDPG (SCTPD) into runs/sctpd/
       uavsec eval --bench all            # evaluate SCTPD, Ben1, Ben2 -> comparison table
-      uavsec plot fig10                  # figures into figures/
+      uavsec plot fig10                  # figures into runs/figures/
       uavsec claims                      # the paper's Section IV claims on runs/<scheme>/
       uavsec reproduce --profile quick   # everything above, resumable
       uavsec sweep --seeds 0-2 --profile quick   # several seeds / grids -> runs/sweep/

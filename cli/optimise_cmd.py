@@ -15,7 +15,7 @@ from .common import config_options, echo_path, resolve_config
               help="Scheme whose scenario and scheduling the plan is for (default: the config's, sctpd).")
 @click.option("--seed", type=int, default=None, help="Seed of the clustering and of the search (default: the config's, 0).")
 @click.option("--budget", type=click.Choice(["quick", "default", "long"]), default="default", show_default=True,
-              help="Search budget: quick (under a minute), default (a few minutes), long (about 3x default).")
+              help="Search budget: quick (under 2 minutes), default (a few minutes), long (about 3x default).")
 @config_options
 @click.option("--force", is_flag=True, help="Replace an earlier optimisation in --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
