@@ -32,8 +32,9 @@ from .common import config_options, echo_path, precision_option, profile_option
               help="Sweep directory: one run folder per trial + sweep.json, summary.csv, aggregate.csv.")
 @click.option("--force", is_flag=True, help="Start the sweep in --out over (deletes its trials).")
 @click.option("--summary", "summary_dir", type=click.Path(file_okay=False), default=None, metavar="SWEEP_DIR",
-              help="Only (re)write SWEEP_DIR/summary.csv and aggregate.csv and print them, with the pace of the "
-                   "running trials and the time the sweep has left at that pace.")
+              help="Only (re)write SWEEP_DIR/summary.csv and aggregate.csv and print them: per trial the last 10% "
+                   "of training (FST, the lowest D's arrival rate, the most saturated agent), the eval FST, the "
+                   "pace of the running trials, and the time the sweep has left at that pace.")
 @click.option("--collect", "collect_dir", type=click.Path(file_okay=False), default=None, metavar="DEST",
               help="Only copy the done trials of --out, small files only (no checkpoint.pt), into DEST, a "
                    "sweep folder of its own to commit while the sweep runs on; repeat as trials finish.")

@@ -15,7 +15,7 @@ from conftest import UAVSEC, cli_env
 from conftest import cli_subprocess as run_cli
 
 from uavsec import sweep as sw
-from uavsec.errors import ConfigError, UavsecError
+from uavsec.errors import ConfigError, InputFileError, UavsecError
 from uavsec.sweep.runner import _prepare_dir, sweep_spec
 
 TINY = ["train.batch_size=32", "train.buffer_size=1000", "scenario.max_slots=15"]
@@ -534,3 +534,31 @@ def test_sigterm_to_the_sweep_alone_checkpoints_its_trial_and_stops(tmp_path: Pa
     res = subprocess.run(args, env=cli_env(), capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert len((out / "sctpd-s0" / "metrics.csv").read_text().splitlines()) == 4   # header + 3 episodes
+
+
+def test_summary_has_the_reproduction_bars_per_trial(tmp_path: Path) -> None:
+    # 20 episodes -> the last 2: D1 home 1/2, D2 2/2 -> lowest D 0.5 (J's 0/2 is not a D's);
+    # saturation means D1 0.01, D2 0.05, J 0.2 -> most saturated 0.2
+    spec = sw.SweepSpec.build("sctpd", "0-1", episodes=20)
+    trials = spec.trials()
+    run = tmp_path / trials[0].name
+    _fake_run(run, [1.0] * 20, 5.0)
+    text = (run / "metrics.csv").read_text().splitlines()
+    agents = ["arrived_D1,arrived_D2,arrived_J,saturation_D1,saturation_D2,saturation_J"]
+    per_row = ["0,0,1,0.5,0.5,0.5"] * 18 + ["1,1,0,0.02,0.0,0.4", "0,1,0,0.0,0.1,0.0"]
+    (run / "metrics.csv").write_text("\n".join(f"{a},{b}" for a, b in zip(text, agents + per_row)) + "\n")
+    _fake_run(tmp_path / trials[1].name, [1.0] * 20, None)   # a table without per-agent columns
+    trials[0].status = "done"
+    sw.write_sweep_file(tmp_path, spec, trials, {})
+    rows, agg = sw.summarize(tmp_path)
+    assert rows[0]["train_min_d_home"] == 0.5 and rows[0]["train_max_saturation"] == pytest.approx(0.2)
+    assert rows[1]["train_min_d_home"] is None and rows[1]["train_max_saturation"] is None
+    summary = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    assert summary[0]["train_min_d_home"] == "0.5" and summary[1]["train_max_saturation"] == ""
+    assert agg[0]["train_min_d_home_mean"] == 0.5
+    table = sw.progress_table(rows).splitlines()
+    assert "D home (min)" in table[0] and " 50% " in table[1] and " 20.0% " in table[1]
+    # a bad per-agent cell is named, like a bad FST
+    (run / "metrics.csv").write_text((run / "metrics.csv").read_text().replace("0.02,0.0,0.4", "0.02,x,0.4"))
+    with pytest.raises(InputFileError, match=r"row 20 column saturation_D2"):
+        sw.summarize(tmp_path)

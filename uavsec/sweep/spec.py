@@ -14,7 +14,10 @@ from ..runfiles.runs import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F40
 STATUSES = ("pending", "running", "done", "failed")
 TRAIN_METRICS = ("fst_mbit", "avg_cum_secrecy_mbit", "avg_fairness", "avg_speed")  # metrics.csv columns
 EVAL_METRICS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")                   # eval/summary.json keys
-SUMMARY_METRICS = tuple(f"train_{m}" for m in TRAIN_METRICS) + tuple(f"eval_{m}" for m in EVAL_METRICS)
+# over the per-agent metrics.csv columns: the lowest D's arrival rate and the most saturated agent's share of outputs
+AGENT_METRICS = {"min_d_home": ("arrived_D", min), "max_saturation": ("saturation_", max)}
+SUMMARY_METRICS = (tuple(f"train_{m}" for m in (*TRAIN_METRICS, *AGENT_METRICS))
+                   + tuple(f"eval_{m}" for m in EVAL_METRICS))
 
 
 # ---------------------------------------------------------------- parsing the command

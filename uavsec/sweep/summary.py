@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 from ..runfiles.atomic import read_json, write_text_atomic
 from ..errors import InputFileError
-from .spec import EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
+from .spec import AGENT_METRICS, EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
 from .store import read_sweep_file, sweep_is_running
 
 
@@ -30,19 +30,33 @@ def read_metrics_rows(path: Path) -> list[dict]:
     except FileNotFoundError:
         return []
     rows = list(csv.DictReader(io.StringIO(text)))
+    agent_cols = _agent_columns(rows, tuple(prefix for prefix, _ in AGENT_METRICS.values()))
     for i, r in enumerate(rows):
-        for c in TRAIN_METRICS:
+        for c in (*TRAIN_METRICS, *agent_cols):
             try:
-                float(r[c])
+                float(r[c]) if c in TRAIN_METRICS or r.get(c) not in (None, "") else None
             except (KeyError, TypeError, ValueError):
                 raise InputFileError(f"{path}: row {i + 2} column {c}: expected a number, got {r.get(c)!r}") from None
     return rows
 
 
+def _agent_columns(rows: list[dict], prefixes: tuple[str, ...]) -> list[str]:
+    """The per-agent columns (``arrived_D1``, ``saturation_J``, ...) of a metrics table that start with a prefix."""
+    return [c for c in (rows[0] if rows else {}) if c.startswith(prefixes)]
+
+
+def _agent_extreme(rows: list[dict], prefix: str, pick: Any) -> float | None:
+    """``pick`` (min or max) over the agents of each one's last-10% mean of its ``prefix`` column (None if none)."""
+    vals = [v for c in _agent_columns(rows, (prefix,)) if (v := _mean_last_tenth(rows, c)) is not None]
+    return pick(vals) if vals else None
+
+
 def trial_summary(run_dir: Path) -> dict[str, float | None]:
-    """Final metrics of one run: train_* = mean of the last 10% of episodes, eval_* from eval/summary.json."""
+    """Final metrics of one run: train_* = mean of the last 10% of episodes (train_min_d_home: the lowest D's
+    arrival rate; train_max_saturation: the most saturated agent's), eval_* from eval/summary.json."""
     rows = read_metrics_rows(run_dir / "metrics.csv")
     out: dict[str, float | None] = {f"train_{m}": _mean_last_tenth(rows, m) for m in TRAIN_METRICS}
+    out |= {f"train_{m}": _agent_extreme(rows, prefix, pick) for m, (prefix, pick) in AGENT_METRICS.items()}
     path = run_dir / "eval" / "summary.json"
     summ: dict = read_json(path) if path.exists() else {}
     for m in EVAL_METRICS:
@@ -159,6 +173,10 @@ def _fmt(v: Any, nd: int = 1) -> str:
     return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
 
 
+def _percent(v: float | None, nd: int) -> str:
+    return "-" if v is None else f"{100 * v:.{nd}f}%"
+
+
 def _aligned(head: Sequence[str], lines: Sequence[Sequence[str]]) -> list[str]:
     """Header and rows as left-aligned columns."""
     widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
@@ -181,10 +199,12 @@ def _pace_cell(row: dict, now: _dt.datetime) -> str:
 
 def progress_table(rows: Sequence[dict], now: _dt.datetime | None = None) -> str:
     """Plain-text table of :func:`summarize`'s rows: episodes written so far (metrics.csv), also of running trials,
+    the last 10% of training (FST, the lowest D's arrival rate, the most saturated agent's share of actor outputs)
     and the pace of the running ones since their attempt started."""
     now = now or _dt.datetime.now(_dt.timezone.utc)
-    head = ("trial", "status", "episodes", "train FST (last 10%)", "eval FST", "pace")
+    head = ("trial", "status", "episodes", "train FST (last 10%)", "D home (min)", "saturated (max)", "eval FST", "pace")
     lines = [[str(r["trial"]), str(r["status"]), str(r["episodes"]), _fmt(r.get("train_fst_mbit")),
+              _percent(r.get("train_min_d_home"), 0), _percent(r.get("train_max_saturation"), 1),
               _fmt(r.get("eval_fst_mbit")), _pace_cell(r, now)] for r in rows]
     return "\n".join(_aligned(head, lines))
 
