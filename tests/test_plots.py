@@ -338,6 +338,8 @@ def test_bench_table_and_figure(tmp_path):
     md = (tmp_path / "bench.md").read_text().splitlines()
     assert md[0].startswith("| Scheme | Seeds | FST (Mbit)") and len(md) == 5
     assert "20.0 ± 24.8" in md[2]
+    home = sum(u["arrived"] for u in summaries["sctpd"][0]["uavs"].values())
+    assert md[2].endswith(f"| {3 * home} of 9 |") and (row["uavs_home"], row["uavs"]) == (3 * home, 9)
 
 
 def test_sweep_figure(tmp_path):

@@ -24,7 +24,7 @@ BENCH_METRICS = (("fst_mbit", "FST (Mbit)", "{:.1f}"),
                  ("total_secrecy_mbit", "Secrecy throughput (Mbit)", "{:.1f}"),
                  ("avg_fairness", "Mean fairness index", "{:.3f}"))
 EXTRA = (("energy_left_j", "Energy left, mean over UAVs (J)", "{:.0f}"),
-         ("arrived", "UAVs arrived (fraction)", "{:.2f}"))
+         ("arrived", "UAVs home", "{:.2f}"))   # the table counts them (a t-interval of a 0/1 share says little)
 REFERENCE_NAMES = tuple(REFERENCES)  # their folders, in the table's order
 REFERENCE_LABELS = {"tour": "Tour*", "tour_ben2": "Tour w/o J*", "optimised": "Optimised*"}
 REFERENCE_COLORS = {"tour": "#bdbdbd", "tour_ben2": "#e0e0e0", "optimised": "#636363"}
@@ -54,6 +54,7 @@ def _values(summary: dict, source: str) -> dict[str, float]:
         uavs = summary.get("uavs", {})
         out["energy_left_j"] = float(np.mean([u["energy_left_j"] for u in uavs.values()])) if uavs else np.nan
         out["arrived"] = float(np.mean([bool(u["arrived"]) for u in uavs.values()])) if uavs else np.nan
+        out["uavs_home"], out["uavs"] = float(sum(bool(u["arrived"]) for u in uavs.values())), float(len(uavs))
     except (KeyError, TypeError, ValueError) as exc:
         raise InputFileError(f"{source}: summary lacks {exc} (expected uavsec's eval summary.json)") from None
     return out
@@ -67,7 +68,8 @@ def _seed_values(scheme: str, summaries: Sequence[dict]) -> list[dict[str, float
 def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str, dict] | None = None) -> pd.DataFrame:
     """One row per scheme: learned (1; 0 for the ``references`` rows that follow), n (seeds), then
     ``<metric>`` (mean) and ``<metric>_ci95`` (half-width, NaN for one seed) for FST, total secrecy
-    throughput, mean fairness, energy left, arrival."""
+    throughput, mean fairness, energy left, arrival (the share of UAVs home), then ``uavs_home`` of ``uavs``
+    (counted over the seeds)."""
     rows = []
     groups = [(s, summaries[s], 1) for s in order_schemes(list(summaries))]
     groups += [(name, [d], 0) for name, d in (references or {}).items()]
@@ -77,17 +79,21 @@ def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str
         for key, _, _ in BENCH_METRICS + EXTRA:
             mean, half, _ = mean_ci(np.array([v[key] for v in vals]))
             row[key], row[f"{key}_ci95"] = float(mean[0]), float(half[0])
+        row |= {k: int(sum(v[k] for v in vals)) for k in ("uavs_home", "uavs")}
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def bench_markdown(table: pd.DataFrame) -> str:
-    """The table in Markdown: 'mean ± CI (n)' cells when several seeds."""
+    """The table in Markdown: 'mean ± CI' cells when several seeds; the UAVs home as 'k of N' over the seeds."""
     heads = ["Scheme", "Seeds"] + [label for _, label, _ in BENCH_METRICS + EXTRA]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for _, r in table.iterrows():
         cells = [_label(r["scheme"]), str(int(r["n"]))]
         for key, _, fmt in BENCH_METRICS + EXTRA:
+            if key == "arrived":
+                cells.append(f"{int(r['uavs_home'])} of {int(r['uavs'])}" if r["uavs"] else "-")
+                continue
             cell = fmt.format(r[key]) if np.isfinite(r[key]) else "-"
             if np.isfinite(r[f"{key}_ci95"]):
                 cell += " ± " + fmt.format(r[f"{key}_ci95"])
