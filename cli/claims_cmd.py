@@ -30,7 +30,7 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
     \b
     Examples:
       uavsec claims                               # runs/<scheme>/
-      uavsec claims --runs-dir figures/data       # the committed paper-profile runs
+      uavsec claims --runs-dir figures/paper5/data   # the committed 5-seed reproduction
       uavsec claims --runs-dir runs/sweep --out claims.md
     """
     from uavsec.runfiles.atomic import write_text_atomic

@@ -48,7 +48,7 @@ def command(names: tuple[str, ...], runs_dir: str, run_items: tuple[str, ...], o
     \b
     Examples:
       uavsec plot all                              # latest run of each scheme under runs/ -> runs/figures/
-      uavsec plot all --runs-dir figures/data --out figures   # redraw the committed figures
+      uavsec plot all --runs-dir figures/paper5/data --out figures/paper5   # redraw the 5-seed reproduction
       uavsec plot fig3 sweep --runs-dir runs/sweep # mean and 95% band across seeds
       uavsec plot fig10 --run sctpd=runs/sctpd_2 --format pdf
     """
