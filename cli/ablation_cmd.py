@@ -34,6 +34,8 @@ def command(rows: tuple[str, ...], scheme: str, last: int, until: int | None, ou
         label, sep, path = item.partition("=")
         if not sep or not label.strip() or not path.strip():
             raise UavsecError(f"{item!r}: expected LABEL=SWEEP_DIR")
+        if label.strip() in folders:
+            raise UavsecError(f"{item!r}: row label {label.strip()!r} given twice (each row needs its own)")
         folders[label.strip()] = path.strip()
     table = ablation_markdown(ablation_table(folders, scheme, last, until), last)
     if out_file:

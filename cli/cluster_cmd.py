@@ -5,7 +5,9 @@ from pathlib import Path
 
 import click
 
+from uavsec.errors import UavsecError
 from uavsec.runfiles.atomic import check_folder
+from uavsec.runfiles.runs import refuse_training_run
 from uavsec.model.clustering import save_clustering
 from uavsec.model.scenario import build_scenario
 
@@ -16,17 +18,21 @@ from .common import config_options, echo_path, resolve_config
 @config_options
 @click.option("--seed", type=int, default=None, help="K-means random_state (default: the config's seed).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Run directory to write clusters.json and layout.png/pdf into.")
-def command(config_path: str | None, overrides: tuple[str, ...], seed: int | None, out_dir: str) -> None:
+              help="Folder to write clusters.json and layout.png/pdf into (not a training run's).")
+@click.option("--force", is_flag=True, help="Replace a clusters.json already in --out.")
+def command(config_path: str | None, overrides: tuple[str, ...], seed: int | None, out_dir: str, force: bool) -> None:
     """Cluster the users with K-means (n_init=10) and assign clusters to D1..DM (Hungarian, by start distance).
 
     Writes OUT/clusters.json (users, cluster of each, centroids, UAV of each
     cluster) and OUT/layout.png + .pdf (users coloured by cluster, UAV starts, E's path).
     """
     check_folder(out_dir, "the clustering")  # before K-means: a bad --out fails fast, nothing written
+    out = Path(out_dir)
+    refuse_training_run(out, "a new clustering")   # its policy was trained on the clustering it has
+    if (out / "clusters.json").exists() and not force:
+        raise UavsecError(f"{out / 'clusters.json'}: already exists; pass --force to replace it")
     cfg = resolve_config(config_path, overrides, seed=seed)
     scenario = build_scenario(cfg)
-    out = Path(out_dir)
     save_clustering(scenario.clustering, out / "clusters.json")
     echo_path("clusters", out / "clusters.json")
     from uavsec.plots.layout import plot_layout

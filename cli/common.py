@@ -35,6 +35,17 @@ def _given_top_level(config_path: str | None, overrides: tuple[str, ...]) -> set
     return keys
 
 
+def given_keys(config_path: str | None, overrides: tuple[str, ...], profile: str | None = None) -> set[tuple[str, ...]]:
+    """Every field the config file, a --set override or a profile sets, as key paths (('scenario', 'e_0'))."""
+    keys = {tuple(parse_set(e)[0]) for e in overrides if "=" in e}
+    if config_path is not None:
+        for k, v in read_toml(config_path, "config file").items():
+            keys |= {(k, sub) for sub in v} if isinstance(v, dict) else {(k,)}
+    for section, table in PROFILES.get(profile or "", {}).items():
+        keys |= {(section, k) for k in table}
+    return keys
+
+
 def resolve_config(config_path: str | None, overrides: tuple[str, ...], **fixed: Any) -> Config:
     """Load the configuration; ``fixed`` sets top-level fields given as their own options (scheme, seed).
 

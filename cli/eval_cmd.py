@@ -58,6 +58,10 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
         raise click.UsageError("give either --plan PLAN.csv or --bench SCHEME")
     if checkpoint and bench in (None, "all"):
         raise click.UsageError("--checkpoint evaluates one run: give --bench SCHEME (and --run RUN)")
+    if bench is not None and (config_path or overrides):
+        raise click.UsageError("--config and --set are for --plan: a trained run flies with its own config.toml")
+    if bench is None and run_dir is not None:
+        raise click.UsageError("--run is for --bench SCHEME; a plan flies in the scenario of --config / --set")
     if bench is not None:
         _eval_bench(bench, run_dir, runs_dir, out_dir, force, checkpoint)
         return

@@ -96,8 +96,12 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 def _one_line(text: str) -> str:
-    """Several problems (e.g. a config with two bad values) still make one line."""
-    return "; ".join(line.strip() for line in text.splitlines() if line.strip())
+    """Several problems (e.g. a config with two bad values) still make one line; a list click wraps one item a
+    line ('Choose from:', 'fig3,', ...) stays a list."""
+    out = ""
+    for line in (line.strip() for line in text.splitlines() if line.strip()):
+        out += (" " if out.endswith((",", ":")) else "; " if out else "") + line
+    return out
 
 
 def _usage_line(exc: click.ClickException) -> str:

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 import click
 
-from uavsec.config import SCHEMES, apply_profile, parse_set, with_overrides
-from uavsec.runfiles.runs import default_run_dir
-from uavsec.stages.train import resume_defaults, train
+from pathlib import Path
 
-from .common import config_options, echo_path, precision_option, profile_option, resolve_config
+from uavsec.config import SCHEMES, Config, apply_profile, parse_set, with_overrides
+from uavsec.errors import UavsecError
+from uavsec.runfiles.runs import default_run_dir, load_run_config
+from uavsec.stages.train import resume_conflicts, resume_defaults, train
+
+from .common import config_options, echo_path, given_keys, precision_option, profile_option, resolve_config
 
 SCHEME = click.Choice(SCHEMES)
 
@@ -26,8 +29,10 @@ SCHEME = click.Choice(SCHEMES)
 @click.option("--resume", is_flag=True,
               help="Continue the run in --out from its last checkpoint with the run's config.toml: to the "
                    "--episodes / --profile given now, else to the run's own target; --scheme defaults to "
-                   "the run's.")
-@click.option("--force", is_flag=True, help="Replace an existing run in --out.")
+                   "the run's. A --set, --config, --profile or option value that differs from the run's "
+                   "config.toml (other than the episode target) is refused, not ignored.")
+@click.option("--force", is_flag=True, help="Replace an existing run in --out (only a run: a folder that "
+                                            "holds other files is refused).")
 @click.option("--device", default=None, help="cpu or cuda (default: the config's train.device, cpu).")
 @click.option("--threads", type=int, default=None,
               help="torch threads, 0 = all cores (default: the config's train.threads, 0).")
@@ -46,16 +51,30 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     uninterrupted run (give --episodes N to extend it instead).
     """
     options = {"device": device, "threads": threads, "precision": precision}
+    if resume and force:
+        raise click.UsageError("--resume continues the run in --out and --force replaces it: give one of them")
     if resume:  # what the command does not say: the stored run's
         target_given = profile is not None or ["train", "episodes"] in [parse_set(o)[0] for o in overrides]
         scheme, episodes = resume_defaults(out_dir, scheme, episodes, target_given)
     cfg = apply_profile(resolve_config(config_path, overrides, scheme=scheme, seed=seed), profile)
     given = {k: v for k, v in (options | {"episodes": episodes}).items() if v is not None}
     cfg = with_overrides(cfg, {"train": given})
-    run = train(cfg, out_dir or default_run_dir(cfg.scheme), resume=resume, force=force, progress=not quiet,
+    run_dir = Path(out_dir) if out_dir else default_run_dir(cfg.scheme)
+    if resume and (run_dir / "config.toml").is_file():
+        keys = given_keys(config_path, overrides, profile) | {("train", k) for k in given}
+        _refuse_resume_changes(run_dir, cfg, keys | ({("seed",)} if seed is not None else set()))
+    run = train(cfg, run_dir, resume=resume, force=force, progress=not quiet,
                 notify=lambda message: click.echo(message, err=True))
     echo_path("run", run)
     echo_path("metrics", run / "metrics.csv")
     if not (run / "policy.pt").exists():  # stopped by Ctrl-C after a checkpoint
         click.echo(f"stopped early; continue with `uavsec train --resume --out {run}`", err=True)
         raise SystemExit(130)
+
+
+def _refuse_resume_changes(run_dir: Path, cfg: Config, keys: set[tuple[str, ...]]) -> None:
+    """A resumed run continues with its config.toml: refuse a setting the command gives that differs from it."""
+    changed = resume_conflicts(load_run_config(run_dir), cfg, keys)
+    if changed:
+        raise UavsecError(f"{run_dir}: --resume continues with the run's config.toml, but the command sets "
+                          f"{'; '.join(changed)}; leave it out, or start a new run in another --out")

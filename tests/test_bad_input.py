@@ -147,6 +147,27 @@ def _unwritable(t: Path, runs: dict) -> None:
     os.chmod(t / "ro", 0o555)
 
 
+def _cut_last_row(run: Path) -> None:
+    text = (run / "metrics.csv").read_text()
+    (run / "metrics.csv").write_text(text[: text.rstrip().rfind(",")] + "\n")   # the last field gone
+
+
+def _metrics_cell(run: Path, column: str, value: str, row: int = 1) -> None:
+    """Replace one cell of metrics.csv (``row`` 1 = the first episode)."""
+    lines = (run / "metrics.csv").read_text().splitlines()
+    cells = lines[row].split(",")
+    cells[lines[0].split(",").index(column)] = value
+    lines[row] = ",".join(cells)
+    (run / "metrics.csv").write_text("\n".join(lines) + "\n")
+
+
+def _flipped_log(t: Path, runs: dict) -> None:
+    data = bytearray(runs["mcap"].read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 200] = bytes(b ^ 0xFF for b in data[mid:mid + 200])
+    (t / "x.mcap").write_bytes(bytes(data))
+
+
 RESUME = ["train", "--quiet", "--resume", "--episodes", "4", "--out", "{T}/run"]
 BENCH = ["eval", "--bench", "sctpd", "--run", "{T}/run"]
 EXPORT = ["export", "{MCAP}", "--out"]
@@ -286,6 +307,38 @@ CASES: dict[str, Case] = {
     "cli_claims_bad_run": Case(["claims", "--run", "ben3=x"], ["--run", "ben3=x", "sctpd"]),
     "out_not_writable": Case([*EXPORT, "{T}/ro/tables"], ["ro", "not writable"], _unwritable,
                              extra={"needs_non_root": True}),
+    # --- what a command must not overwrite or drop silently (a probe of the CLI, session 8)
+    "out_train_force_not_a_run": Case(["train", "--quiet", "--force", "--out", "{T}/d", "--episodes", "1", *TINY_SET],
+                                      ["d", "not a uavsec run", "notes.txt"], _write("d/notes.txt", "mine")),
+    "out_train_resume_empty": Case(["train", "--quiet", "--resume", "--out", "{T}/e"], ["e", "no uavsec run to resume"],
+                                   lambda t, r: (t / "e").mkdir()),
+    "cli_train_no_cuda": Case(["train", "--quiet", "--device", "cuda", "--out", "{T}/r", "--episodes", "1", *TINY_SET],
+                              ["train.device", "cuda"], extra={"needs_no_cuda": True}),
+    "out_optimise_into_run": Case(["optimise", "--out", "{T}/run", "--budget", "quick"], ["run", "training run", "metrics.csv"],
+                                  _copy_run()),
+    "out_eval_plan_into_run": Case(["eval", "--plan", "{PLAN}", "--out", "{T}/run"], ["run", "training run"], _copy_run()),
+    "out_cluster_into_run": Case(["cluster", "--out", "{T}/run"], ["run", "training run"], _copy_run()),
+    "out_cluster_exists": Case(["cluster", "--out", "{T}/c"], ["clusters.json", "--force"], _write("c/clusters.json", "{}")),
+    "cli_eval_bench_with_set": Case([*BENCH, "--set", "scenario.max_slots=2"], ["--set", "config.toml"], _copy_run()),
+    "cli_eval_plan_with_run": Case(["eval", "--plan", "{PLAN}", "--run", "{RUN}", "--out", "{T}/o"], ["--run", "--bench"]),
+    "run_resume_changes_config": Case([*RESUME, "--set", "scenario.e_0=100"], ["scenario.e_0 = 100.0", "config.toml"],
+                                      _copy_run()),
+    "cli_resume_and_force": Case([*RESUME, "--force"], ["--resume", "--force"], _copy_run()),
+    "set_seed_out_of_range": Case(["config", "check", "--set", "seed=-1"], ["seed", "4294967295", "-1"]),
+    "cli_cluster_seed_out_of_range": Case(["cluster", "--seed", "99999999999", "--out", "{T}/c"], ["seed", "4294967295"]),
+    "set_empty_key": Case(["config", "check", "--set", "=3"], ["--set", "empty"]),
+    "cli_sweep_empty_seeds": Case(["sweep", "--seeds", "", "--episodes", "1", "--out", "{T}/sw"], ["--seeds", "''"]),
+    "cli_ablation_twice": Case(["ablation", "a={T}/s", "a={T}/s"], ["'a'", "twice"]),
+    "cli_plot_no_name": Case(["plot", "--runs-dir", "{T}"], ["NAME", "fig3, fig4"]),
+    "run_clusters_wrong_shape": Case(BENCH, ["clusters.json", "not a uavsec clustering"],
+                                     _then(_copy_run(), lambda r: (r / "clusters.json").write_text('{"users": 3}'))),
+    "run_metrics_short_row": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "row 3", "fields"],
+                                  _then(_copy_run(), _cut_last_row)),
+    "run_metrics_infinite": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "row 2", "fst_mbit", "not finite"],
+                                 _then(_copy_run(), lambda r: _metrics_cell(r, "fst_mbit", "inf"))),
+    "run_metrics_episode_twice": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "episode 1", "twice"],
+                                      _then(_copy_run(), lambda r: _metrics_cell(r, "episode", "1", row=2))),
+    "mcap_damaged_finished": Case(["export", "{T}/x.mcap", "--out", "{T}/o"], ["x.mcap", "damaged"], _flipped_log),
 }
 
 
@@ -315,6 +368,8 @@ def test_bad_input_one_line_exit_2_nothing_written(name: str, runs: dict, tmp_pa
     case = CASES[name]
     if case.extra.get("needs_non_root") and os.geteuid() == 0:
         pytest.skip("root ignores folder permissions")
+    if case.extra.get("needs_no_cuda") and torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
     monkeypatch.chdir(tmp_path)  # default paths (runs/...) land here, where the snapshot sees them
     if case.setup:
         case.setup(tmp_path, runs)

@@ -21,7 +21,7 @@ from matplotlib.container import ErrorbarContainer
 from uavsec.model.clustering import save_clustering
 from uavsec.config import load_config, to_toml
 from uavsec.env import SecureUavEnv, SlotRecord
-from uavsec.errors import UavsecError
+from uavsec.errors import InputFileError, UavsecError
 from uavsec.stages.evaluate import evaluate_policy
 from uavsec.runfiles.export import episode_tables
 from uavsec.stages.metrics import episode_metrics, episode_summary, metric_columns, run_episode
@@ -470,3 +470,17 @@ def test_missing_run_is_one_line(tmp_path):
     (runs / "sctpd" / "eval" / "episode.mcap").unlink()
     with pytest.raises(UavsecError, match=r"no evaluation in .*: run `uavsec eval --bench sctpd --run"):
         make_figures(["fig7"], find_runs(runs), tmp_path / "f")
+
+
+def test_a_summary_json_that_uavsec_did_not_write_is_named(tmp_path):
+    from uavsec.runfiles.runs import checked_summary
+
+    path = tmp_path / "summary.json"
+    good = {"fst_mbit": 1.0, "total_secrecy_mbit": 2.0, "avg_fairness": 0.5, "uavs": {"D1": {"arrived": True}}}
+    assert checked_summary(good, path) is good
+    for bad, match in (([], "a JSON list, not an object"), ({**good, "fst_mbit": "abc"}, "fst_mbit must be a number"),
+                       ({**good, "avg_fairness": True}, "avg_fairness must be a number"),
+                       ({**good, "uavs": [1]}, "uavs must map")):
+        with pytest.raises(InputFileError, match=match) as exc:
+            checked_summary(bad, path)
+        assert str(path) in str(exc.value)

@@ -247,9 +247,16 @@ def test_bad_metrics_and_missing_sweep_are_one_line(tmp_path: Path) -> None:
     spec = sw.SweepSpec.build("sctpd", "0", episodes=2)
     trials = spec.trials()
     _fake_run(tmp_path / trials[0].name, [1.0, 2.0], None)
-    (tmp_path / trials[0].name / "metrics.csv").write_text("episode,fst_mbit\n1,oops\n")
+    metrics = tmp_path / trials[0].name / "metrics.csv"
+    metrics.write_text("episode,fst_mbit,avg_cum_secrecy_mbit,avg_fairness,avg_speed\n1,oops,1,1,1\n")
     sw.write_sweep_file(tmp_path, spec, trials, {})
     with pytest.raises(UavsecError, match=r"metrics.csv: row 2 column fst_mbit"):
+        sw.summarize(tmp_path)
+    metrics.write_text("episode,fst_mbit,avg_cum_secrecy_mbit,avg_fairness,avg_speed\n1,inf,1,1,1\n")
+    with pytest.raises(UavsecError, match=r"row 2 column fst_mbit: expected a finite number, got 'inf'"):
+        sw.summarize(tmp_path)
+    metrics.write_text("x\n")   # not a metrics table at all: not a trial with 0 episodes
+    with pytest.raises(UavsecError, match=r"metrics.csv: no column fst_mbit"):
         sw.summarize(tmp_path)
     res = run_cli("sweep", "--seeds", "3-1", "--out", str(tmp_path / "new"))
     assert res.returncode == 2 and res.stderr.strip() == "error: --seeds: range 3-1 runs backwards (write 1-3)"

@@ -243,6 +243,16 @@ def test_truncated_copies_read_linearly(log_file, tmp_path):
     assert counts == sorted(counts) and counts[0] >= 1 and counts[-1] >= SLOTS - 5
 
 
+def test_a_damaged_finished_log_is_refused_not_read_in_part(log_file, tmp_path):
+    data = bytearray(log_file.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 200] = bytes(b ^ 0xFF for b in data[mid:mid + 200])   # its end (summary, magic) intact
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(InputFileError, match="flipped.mcap: a finished episode log, but damaged"):
+        read_slots(bad)
+
+
 def test_truncated_before_first_chunk(log_file, tmp_path):
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log_file.read_bytes()[:100])

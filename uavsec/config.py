@@ -229,6 +229,8 @@ def parse_set(expr: str) -> tuple[list[str], Any]:
         raise ConfigError(f"--set {expr!r}: expected KEY=VALUE, e.g. scenario.num_users=20")
     key, raw = expr.split("=", 1)
     key = key.strip()
+    if not key or "" in key.split("."):
+        raise ConfigError(f"--set {expr!r}: the key before '=' is empty or has an empty part, e.g. scenario.num_users=20")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -332,6 +334,9 @@ def apply_profile(cfg: Config, profile: str | None) -> Config:
 
 # ---------------------------------------------------------------- validation
 
+SEED_MAX = 2**32 - 1  # what numpy's and scikit-learn's random states accept
+
+
 def validate(cfg: Config) -> None:
     """Raise ConfigError with one line per physically impossible or inconsistent value."""
     s, t, problems = cfg.scenario, cfg.train, []
@@ -341,6 +346,8 @@ def validate(cfg: Config) -> None:
             problems.append(msg)
 
     need(cfg.scheme in SCHEMES, f"scheme: must be one of {', '.join(SCHEMES)}, got {cfg.scheme!r}")
+    for name, value in (("seed", cfg.seed), ("scenario.layout_seed", s.layout_seed)):  # numpy/sklearn seeds
+        need(0 <= value <= SEED_MAX, f"{name}: must be in [0, {SEED_MAX}], got {value}")
     need(s.num_uavs >= 1, f"scenario.num_uavs: must be >= 1, got {s.num_uavs}")
     need(s.num_users >= s.num_uavs, f"scenario.num_users: K={s.num_users} must be >= M={s.num_uavs} (one cluster per UAV)")
     need(s.user_layout in ("explicit", "random"), f"scenario.user_layout: 'explicit' or 'random', got {s.user_layout!r}")

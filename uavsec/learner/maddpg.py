@@ -96,6 +96,13 @@ class Policy:
         return self.actor(x[:, None, :])[:, 0].cpu().numpy().astype(np.float64)
 
 
+def check_device(device: str | torch.device) -> None:
+    """Refuse (ConfigError) a CUDA device this torch build cannot see."""
+    device = torch.device(device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"train.device: {device} requested, but this torch build sees no CUDA device")
+
+
 class MADDPG:
     """Batched MADDPG over ``num_agents`` agents (D1..DM, J)."""
 
@@ -106,8 +113,7 @@ class MADDPG:
         self.num_agents, self.obs_dim, self.act_dim, self.num_scalars = num_agents, obs_dim, act_dim, num_scalars
         self.device = torch.device(device if device is not None else t.device)
         self.precision = resolve_precision(t.precision, self.device)[0]   # train() has resolved it already
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise ConfigError(f"train.device: {self.device} requested, but this torch build sees no CUDA device")
+        check_device(self.device)
         self.hidden, self.expand_dims = list(t.hidden), list(t.expand_dims)
         gen = torch.Generator().manual_seed(seed)  # CPU init: same weights on every device
         arch = (num_agents, obs_dim, act_dim, num_scalars, self.expand_dims, self.hidden, gen)

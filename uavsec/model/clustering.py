@@ -45,10 +45,12 @@ class Clustering:
             names = list(data["users"].keys())
             cluster_of = np.array([int(data["cluster_of"][u][1:]) - 1 for u in names])
             centroids = np.array(list(data["centroids"].values()), dtype=float)
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
+        except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:  # AttributeError: not a table
             raise InputFileError(f"{source}: not a uavsec clustering ({exc.__class__.__name__}: {exc})") from None
         if users.ndim != 2 or users.shape[1] != 2 or centroids.ndim != 2:
             raise InputFileError(f"{source}: users and centroids must be lists of [x, y]")
+        if cluster_of.size and not (0 <= cluster_of.min() and cluster_of.max() < len(centroids)):
+            raise InputFileError(f"{source}: cluster_of names a D without a centroid (D1..D{len(centroids)})")
         return cls(users, cluster_of, centroids)
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from ..runfiles.atomic import check_folder, write_text_atomic
+from ..runfiles.runs import refuse_training_run
 from ..config import Config, config_from_dict, to_dict, to_toml
 from ..errors import UavsecError
 from ..model.scenario import Scenario, build_scenario
@@ -27,6 +28,7 @@ def check_out(out_dir: str | Path, force: bool) -> Path:
     if out.exists() and not out.is_dir():
         raise UavsecError(f"{out}: is a file, but a folder is needed for the optimised plan")
     check_folder(out, "the optimised plan")
+    refuse_training_run(out, "the optimised plan")
     for name in (PLAN_NAME, REPORT_NAME, "episode.mcap"):
         if (out / name).exists() and not force:
             raise UavsecError(f"{out / name}: already exists; pass --force to replace it")

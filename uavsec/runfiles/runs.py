@@ -23,6 +23,7 @@ and the map of the episode (users, clusters, end points) from that log's header.
 """
 from __future__ import annotations
 
+import csv
 import json
 import math
 import tomllib
@@ -91,6 +92,31 @@ class RunFiles:
     @property
     def summary(self) -> Path:
         return self.eval_dir / SUMMARY_NAME
+
+
+SUMMARY_NUMBERS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")  # what every comparison reads
+
+
+def checked_summary(data: Any, path: Path) -> dict:
+    """An evaluation's summary.json, refused in one line naming the file when it is not one uavsec wrote."""
+    if not isinstance(data, dict):
+        raise InputFileError(f"{path}: not a uavsec evaluation summary (a JSON {type(data).__name__}, not an object)")
+    for key in SUMMARY_NUMBERS:
+        if not isinstance(data.get(key), (int, float)) or isinstance(data.get(key), bool):
+            raise InputFileError(f"{path}: {key} must be a number, got {data.get(key)!r}")
+    uavs = data.get("uavs", {})
+    if not isinstance(uavs, dict) or not all(isinstance(u, dict) for u in uavs.values()):
+        raise InputFileError(f"{path}: uavs must map each UAV to its numbers")
+    return data
+
+
+def refuse_training_run(folder: str | Path, what: str) -> None:
+    """Refuse (one line) to write ``what`` into a folder that holds a training run: its config.toml and
+    clusters.json belong to its policy, and another scenario's would leave the policy unreadable."""
+    files = RunFiles(Path(folder))
+    found = next((p for p in (files.metrics, files.checkpoint, files.policy) if p.exists()), None)
+    if found is not None:
+        raise UavsecError(f"{files.root}: holds a training run ({found.name}); write {what} into another folder")
 
 
 def default_run_dir(scheme: str, runs_dir: str | Path = "runs") -> Path:
@@ -170,7 +196,27 @@ def read_metrics(path: Path, agents: Sequence[str]) -> pd.DataFrame:
     bad = [c for c in need if not pd.api.types.is_numeric_dtype(df[c]) and not df[c].isna().all()]
     if bad:
         raise InputFileError(f"{path}: column {bad[0]} is not numeric")
+    _check_metric_rows(path, df, need)
     return df.sort_values("episode").reset_index(drop=True)
+
+
+def _check_metric_rows(path: Path, df: pd.DataFrame, columns: Sequence[str]) -> None:
+    """Every row complete (a cut-off or short row reads as empty cells), no value infinite (NaN is a loss
+    before the first update), every episode once."""
+    with open(path, newline="") as fh:
+        widths = [len(r) for r in csv.reader(fh)]
+    short = next((i for i, w in enumerate(widths[1:], start=2) if w != widths[0]), None)
+    if short is not None:
+        raise InputFileError(f"{path}: row {short} has {widths[short - 1]} fields, the header {widths[0]} "
+                             "(a cut-off or hand-edited file)")
+    values = df[list(columns)].to_numpy(dtype=float)
+    rows, cols = np.nonzero(np.isinf(values))
+    if rows.size:
+        raise InputFileError(f"{path}: row {rows[0] + 2} column {columns[cols[0]]}: {values[rows[0], cols[0]]} "
+                             "is not finite")
+    dup = df["episode"][df["episode"].duplicated()]
+    if not dup.empty:
+        raise InputFileError(f"{path}: episode {int(dup.iloc[0])} appears twice (row {dup.index[0] + 2})")
 
 
 def final_metrics(df: pd.DataFrame, columns: Sequence[str] = FINAL_METRICS) -> dict[str, float]:
@@ -234,7 +280,7 @@ class RunData:
         """``eval/summary.json`` of the evaluation."""
         if not self.has_summary():
             raise InputFileError(self._eval_hint())
-        return read_json(self.files.summary)
+        return checked_summary(read_json(self.files.summary), self.files.summary)
 
     def has_summary(self) -> bool:
         return self.files.summary.exists()
@@ -371,11 +417,9 @@ class RunSet:
         return {s: {r.seed: r.metrics for r in self.require(s)} for s in schemes if self.has(s)}
 
 
-def _scheme_of(run_dir: Path) -> str | None:
-    try:
-        return load_config(run_dir / "config.toml").scheme
-    except UavsecError:
-        return None
+def _scheme_of(run_dir: Path) -> str:
+    """The scheme of a folder with a metrics.csv: its config.toml must say it (a broken one is named, not skipped)."""
+    return load_config(run_dir / "config.toml").scheme
 
 
 def _sweep_paths(root: Path, schemes: Sequence[str]) -> tuple[list[Trial], dict[str, list[Path]], str]:

@@ -38,8 +38,9 @@ def _decode(path: Path, topic: str, data: bytes) -> dict:
     return out
 
 
-def _read_indexed(fh: io.BufferedReader) -> list[tuple[str, bytes]] | None:
-    """Messages via the summary and chunk index, or None if the file has no usable summary."""
+def _read_indexed(fh: io.BufferedReader, path: Path) -> list[tuple[str, bytes]] | None:
+    """Messages via the summary and chunk index; None if the file has no end (a killed writer, a cut copy:
+    read linearly instead). A file that ends as a finished log but does not read back is damaged: refused."""
     fh.seek(-len(MCAP_MAGIC), os.SEEK_END)
     if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
         return None
@@ -49,8 +50,9 @@ def _read_indexed(fh: io.BufferedReader) -> list[tuple[str, bytes]] | None:
         if reader.get_summary() is None:
             return None
         return [(ch.topic, msg.data) for _, ch, msg in reader.iter_messages(topics=[TOPIC_META, TOPIC_SLOT])]
-    except Exception:  # noqa: BLE001 - any damage to the summary/index means: read linearly instead
-        return None
+    except Exception as exc:  # noqa: BLE001 - the mcap library raises many kinds for damaged records
+        raise InputFileError(f"{path}: a finished episode log, but damaged ({exc.__class__.__name__}: "
+                             f"{str(exc).splitlines()[0][:100] if str(exc) else 'unreadable'}); evaluate again") from None
 
 
 def _read_linear(fh: io.BufferedReader) -> list[tuple[str, bytes]]:
@@ -86,7 +88,7 @@ def read_slots(path: str | Path) -> tuple[dict, list[dict]]:
     with fh:
         if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise InputFileError(f"{path}: not an MCAP file (no MCAP magic); expected a uavsec episode log")
-        msgs = _read_indexed(fh)
+        msgs = _read_indexed(fh, path)
         complete = msgs is not None
         if msgs is None:
             msgs = _read_linear(fh)

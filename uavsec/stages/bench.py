@@ -167,18 +167,18 @@ def reference_rows(runs_dir: str | Path, notes: list[str] | None = None) -> list
 
 
 def _learned_runs(runs_dir: Path) -> list[tuple[str, str, Path]]:
-    """(row name, scheme, run) of every learned run: RUNS/<scheme> for each scheme, or in a sweep folder every
-    done trial (named by trial, e.g. sctpd-s0)."""
+    """(row name, scheme, run) of every learned run: in a runs folder the run of each scheme that `plot` and
+    `claims` take (RUNS/<scheme>*, the newest), in a sweep folder every done trial (named by trial, e.g. sctpd-s0)."""
+    runset = find_runs(runs_dir)
     if (runs_dir / SWEEP_FILE).exists():
-        runset = find_runs(runs_dir)
         found = [(p.name, s, p) for s in runset.schemes() for p in runset.paths[s]]
         if not found:
             raise InputFileError(runset.missing_message(SCHEMES[0]))
         return found
     for scheme in SCHEMES:
-        if not (default_run_dir(scheme, runs_dir) / "config.toml").exists():
-            raise InputFileError(f"no {scheme} run under {runs_dir}/: run `uavsec train --scheme {scheme}`")
-    return [(scheme, scheme, default_run_dir(scheme, runs_dir)) for scheme in SCHEMES]
+        if not runset.has(scheme):
+            raise InputFileError(runset.missing_message(scheme))
+    return [(scheme, scheme, runset.paths[scheme][0]) for scheme in SCHEMES]
 
 
 def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False,

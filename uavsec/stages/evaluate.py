@@ -16,7 +16,7 @@ from ..env.core import SecureUavEnv
 from ..errors import UavsecError
 from .metrics import Controller, episode_summary, run_episode
 from .plan_csv import Plan, plan_policy, read_plan
-from ..runfiles.runs import MCAP_NAME, SUMMARY_NAME
+from ..runfiles.runs import MCAP_NAME, SUMMARY_NAME, refuse_training_run
 from ..model.scenario import Scenario, build_scenario
 from ..runfiles.telemetry import EpisodeLogWriter
 
@@ -68,6 +68,7 @@ def evaluate_plan(cfg: Config, plan: str | Path | Plan, out_dir: str | Path,
     """
     plan = plan if isinstance(plan, Plan) else read_plan(plan, cfg)
     check_can_write(out_dir, force)
+    refuse_training_run(out_dir, "the plan's evaluation")
     scenario = build_scenario(cfg, clustering)
     save_clustering(scenario.clustering, Path(out_dir) / CLUSTERS_NAME)
     return evaluate_policy(cfg, scenario, plan_policy(plan), out_dir, max_slots=plan.num_slots, force=force,

@@ -34,6 +34,7 @@ from ..config import Config, to_toml, with_overrides
 from ..env.core import ACT_DIM, NUM_SCALARS, SecureUavEnv
 from ..errors import ConfigError, InputFileError, TrainingDiverged, UavsecError
 from ..learner import MADDPG, ReplayBuffer, resolve_precision, safe_torch_load
+from ..learner.maddpg import check_device
 from .metrics import episode_metrics, metric_columns
 from ..runfiles.runs import RunFiles, load_run_config, load_run_scenario
 from ..model.scenario import Scenario, build_scenario
@@ -131,9 +132,7 @@ def _reopen_run_dir(cfg: Config, files: RunFiles, notify: Callable[[str], None])
     ``config.toml``; one with trained work but no checkpoint (a ``policy.pt``, or at least
     ``checkpoint_every`` logged episodes) is refused rather than wiped.
     """
-    has_checkpoint = files.checkpoint.exists()
-    if not has_checkpoint and not files.config.exists():
-        raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
+    has_checkpoint = files.checkpoint.exists()   # a run to resume at all: checked by _refuse_before_writing
     run_cfg = load_run_config(files.root)
     if run_cfg.scheme != cfg.scheme:
         raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
@@ -181,6 +180,20 @@ def _training_lock(files: RunFiles, resume: bool) -> contextlib.AbstractContextM
         files.root.mkdir(parents=True, exist_ok=True)
     return exclusive_lock(files.lock, f"{files.root}: another `uavsec train` is training in this "
                                                     "folder; wait for it to end, or use another --out")
+
+
+def resume_conflicts(stored: Config, cfg: Config, keys: set[tuple[str, ...]]) -> list[str]:
+    """The fields among ``keys`` (those a command set explicitly) on which ``cfg`` differs from the stored run's
+    configuration, as 'key = new (the run has old)'; ``train.episodes`` may differ (resuming extends a run)."""
+    cfg = resolve_run_config(cfg)[0]   # the stored precision is resolved too
+
+    def value(c: Any, key: tuple[str, ...]) -> Any:
+        for part in key:
+            c = getattr(c, part)
+        return c
+
+    return [f"{'.'.join(k)} = {value(cfg, k)!r} (the run has {value(stored, k)!r})" for k in sorted(keys)
+            if k != ("train", "episodes") and value(cfg, k) != value(stored, k)]
 
 
 def resume_defaults(run_dir: str | Path | None, scheme: str | None, episodes: int | None,
@@ -298,8 +311,27 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
     simulate an interruption); ``notify`` receives one-line notes for the user.
     """
     files = RunFiles(Path(run_dir))
+    _refuse_before_writing(cfg, files, resume, force)
     with _training_lock(files, resume):
         return _train(cfg, files, resume, force, progress, stop_after, notify)
+
+
+def _is_run(files: RunFiles) -> bool:
+    """Whether the folder holds a run's own files (what --resume continues and --force may replace)."""
+    return any(p.exists() for p in (files.config, files.metrics, files.checkpoint, files.policy))
+
+
+def _refuse_before_writing(cfg: Config, files: RunFiles, resume: bool, force: bool) -> None:
+    """What can be refused before the lock file or the folder is made: a device torch cannot see, nothing to
+    resume, and --force on a folder that holds something other than a run (it would all be deleted)."""
+    check_device(cfg.train.device)
+    if resume and not (files.checkpoint.exists() or files.config.exists()):
+        raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
+    others = sorted(p.name for p in files.root.iterdir() if p != files.lock) if files.root.is_dir() else []
+    if force and not resume and others and not _is_run(files):
+        shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+        raise UavsecError(f"{files.root}: is not a uavsec run (it holds {shown}); --force replaces only a run, "
+                          "so give another --out")
 
 
 def _train(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: bool, stop_after: int | None,

@@ -44,10 +44,11 @@ def sweep_spec(out_dir: str | Path, *, schemes: str | None = None, seeds: str | 
     """The sweep a ``uavsec sweep`` command means: with no option that defines a sweep, the one stored in
     ``out_dir`` is continued (unless ``force``); otherwise the options build it (default: all three
     schemes, seed 0)."""
-    given = schemes or seeds or grid or overrides or config_path or profile or episodes
+    given = schemes is not None or seeds is not None or grid or overrides or config_path or profile or episodes
     if not given and (Path(out_dir) / SWEEP_FILE).exists() and not force:
         return load_spec(Path(out_dir))
-    return SweepSpec.build(schemes or ",".join(SCHEMES), seeds or "0", grid, overrides, config_path, profile, episodes)
+    return SweepSpec.build(",".join(SCHEMES) if schemes is None else schemes, "0" if seeds is None else seeds,
+                           grid, overrides, config_path, profile, episodes)
 
 
 def _prepare_dir(out: Path, spec: SweepSpec, force: bool) -> list[Trial]:

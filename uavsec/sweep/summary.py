@@ -29,14 +29,22 @@ def read_metrics_rows(path: Path) -> list[dict]:
         text = path.read_text()
     except FileNotFoundError:
         return []
-    rows = list(csv.DictReader(io.StringIO(text)))
+    reader = csv.DictReader(io.StringIO(text))
+    missing = [c for c in TRAIN_METRICS if text.strip() and c not in (reader.fieldnames or [])]
+    if missing:
+        raise InputFileError(f"{path}: no column {missing[0]} (not a uavsec metrics.csv)")
+    rows = list(reader)
     agent_cols = _agent_columns(rows, tuple(prefix for prefix, _ in AGENT_METRICS.values()))
     for i, r in enumerate(rows):
         for c in (*TRAIN_METRICS, *agent_cols):
+            if c not in TRAIN_METRICS and r.get(c) in (None, ""):
+                continue
             try:
-                float(r[c]) if c in TRAIN_METRICS or r.get(c) not in (None, "") else None
+                ok = math.isfinite(float(r[c]))
             except (KeyError, TypeError, ValueError):
-                raise InputFileError(f"{path}: row {i + 2} column {c}: expected a number, got {r.get(c)!r}") from None
+                ok = False
+            if not ok:
+                raise InputFileError(f"{path}: row {i + 2} column {c}: expected a finite number, got {r.get(c)!r}")
     return rows
 
 
