@@ -51,6 +51,23 @@ def test_refuses_to_overwrite(tmp_path: Path) -> None:
     train(tiny(episodes=1), tmp_path / "run", progress=False, force=True)
 
 
+def test_force_replaces_a_run_and_what_uavsec_left_but_nothing_else(tmp_path: Path) -> None:
+    # a sweep trial that failed before its config.toml leaves error.log (and maybe a hidden temp): --force
+    # (the sweep's "fresh" start) goes on; a folder with someone's notes is refused, the notes kept
+    left = tmp_path / "trial"
+    left.mkdir()
+    (left / "error.log").write_text("Traceback ...\n")
+    (left / ".metrics.csv.abc.tmp").write_text("")
+    train(tiny(episodes=1), left, progress=False, force=True)
+    assert (left / "policy.pt").exists() and not (left / "error.log").exists()
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("mine")
+    with pytest.raises(UavsecError, match=r"notes: is not a uavsec run \(it holds todo.txt\)"):
+        train(tiny(episodes=1), notes, progress=False, force=True)
+    assert [p.name for p in notes.iterdir()] == ["todo.txt"]
+
+
 def test_a_folder_being_trained_is_refused(tmp_path: Path) -> None:
     """Two trainings in one folder would interleave their checkpoints: while one holds the folder's lock,
     another is refused in one line, also with --force (which must not delete the other's files)."""

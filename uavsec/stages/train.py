@@ -316,6 +316,15 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
         return _train(cfg, files, resume, force, progress, stop_after, notify)
 
 
+RUN_ENTRIES = ("config.toml", "clusters.json", "metrics.csv", "checkpoint.pt", "policy.pt", "eval", "error.log",
+               ".train.lock")   # what training, evaluation and a sweep trial write into a run folder
+
+
+def _written_by_uavsec(name: str) -> bool:
+    """A run folder's own entry: its files, eval-episode-N of a checkpoint, a hidden atomic-write temp."""
+    return name in RUN_ENTRIES or name.startswith(("eval-episode-", "."))
+
+
 def _is_run(files: RunFiles) -> bool:
     """Whether the folder holds a run's own files (what --resume continues and --force may replace)."""
     return any(p.exists() for p in (files.config, files.metrics, files.checkpoint, files.policy))
@@ -327,7 +336,8 @@ def _refuse_before_writing(cfg: Config, files: RunFiles, resume: bool, force: bo
     check_device(cfg.train.device)
     if resume and not (files.checkpoint.exists() or files.config.exists()):
         raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
-    others = sorted(p.name for p in files.root.iterdir() if p != files.lock) if files.root.is_dir() else []
+    others = sorted(p.name for p in files.root.iterdir() if not _written_by_uavsec(p.name)) \
+        if files.root.is_dir() else []
     if force and not resume and others and not _is_run(files):
         shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
         raise UavsecError(f"{files.root}: is not a uavsec run (it holds {shown}); --force replaces only a run, "
