@@ -84,3 +84,14 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path: Path) -> None:
     assert "Traceback" not in out.stderr
     missing = run_cli("config", "check", "--config", str(tmp_path / "nope.toml"))
     assert missing.returncode == 2 and "config file not found" in missing.stderr
+
+
+def test_a_bad_value_from_the_config_file_names_the_file(tmp_path):
+    path = tmp_path / "neg.toml"
+    path.write_text("[scenario]\nnum_users = -5\n[train]\ngamma = 0.5\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(path, ["train.gamma=2"])
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: scenario.num_users: K=-5")          # the file's value, named with it
+    assert "; train.gamma: must be in [0, 1), got 2.0" in msg            # the --set one, which the user just typed
+    assert f"{path}: train.gamma" not in msg

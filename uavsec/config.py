@@ -290,8 +290,29 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
             cfg = _apply_section(cfg, nested, "")
         except ConfigError as exc:
             raise ConfigError(f"--set {expr}: {exc}") from None
-    validate(cfg)
+    try:
+        validate(cfg)
+    except ConfigError as exc:
+        raise ConfigError(_name_the_file(str(exc), path, overrides)) from None
     return cfg
+
+
+def _name_the_file(problems: str, path: Path | None, overrides: list[str] | tuple[str, ...]) -> str:
+    """validate()'s problems, each one about a field the config file set (and no --set changed) named with it."""
+    if path is None:
+        return problems
+    from_file = {".".join(k) for k in _flat_keys(read_toml(path, "config file"))}
+    from_set = {".".join(parse_set(e)[0]) for e in overrides}
+    out = []
+    for problem in problems.split("; "):
+        key = problem.split(":", 1)[0]
+        out.append(f"{path}: {problem}" if key in from_file and key not in from_set else problem)
+    return "; ".join(out)
+
+
+def _flat_keys(table: dict, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    return [k for name, v in table.items()
+            for k in (_flat_keys(v, (*prefix, name)) if isinstance(v, dict) else [(*prefix, name)])]
 
 
 def config_from_dict(data: dict) -> Config:
