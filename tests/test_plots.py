@@ -329,6 +329,8 @@ def test_bench_table_and_figure(tmp_path):
     dots = d.figure.axes[0].collections[-1].get_offsets()  # one per seed, on the scheme with several
     np.testing.assert_allclose(sorted(dots[:, 1]), [10.0, 20.0, 30.0])
     assert all(abs(xd) < 0.2 for xd in dots[:, 0])  # on SCTPD's bar, the first
+    label = next(t for t in d.figure.axes[0].texts if t.get_text() == "20.0")   # the mean, beyond its whisker
+    assert label.xy[1] == pytest.approx(20.0 + 4.302653 * 10 / np.sqrt(3), rel=1e-5)
     table = pd.read_csv(tmp_path / "bench.csv")
     assert list(table["scheme"]) == ["sctpd", "ben1", "ben2"]
     row = table.iloc[0]

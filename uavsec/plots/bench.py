@@ -120,6 +120,17 @@ def _seed_dots(ax, x: np.ndarray, schemes: Sequence[str], key: str,  # noqa: ANN
             ax.scatter(xi + np.linspace(-0.12, 0.12, len(vals)), vals, s=5, c="k", zorder=3, lw=0)
 
 
+def _value_labels(ax, x: np.ndarray, mean: np.ndarray, err: np.ndarray,  # noqa: ANN001 (matplotlib Axes)
+                  seeds: Sequence[Sequence[float]], fmt: str) -> None:
+    """Each bar's mean, written beyond its whisker and its seeds' dots (above a bar up, below a bar down)."""
+    for xi, m, e, vals in zip(x, mean, err, seeds):
+        up = m >= 0
+        ends = [m] + ([m + e if up else m - e] if np.isfinite(e) else []) + list(vals)
+        y = max(ends) if up else min(ends)
+        ax.annotate(fmt.format(m), (xi, y), xytext=(0, 1.5 if up else -1.5), textcoords="offset points",
+                    ha="center", va="bottom" if up else "top", fontsize=5.5)
+
+
 def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
                  formats: Sequence[str] = FORMATS, seeds: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
                  ) -> Drawn:
@@ -140,7 +151,7 @@ def bench_figure(table: pd.DataFrame, out_base: str | Path | None = None, *,
             _seed_dots(ax, x, schemes, key, seeds or {})
             for bar, lr in zip(bars, table["learned"]):
                 bar.set_hatch(None if lr else "////")
-            ax.bar_label(bars, labels=[fmt.format(v) for v in table[key]], fontsize=5.5, padding=1)
+            _value_labels(ax, x, mean, err, [list(seeds.get(s, {}).get(key, ())) if seeds else [] for s in schemes], fmt)
             ax.set_xticks(x, [_label(s) for s in schemes], rotation=30 if len(schemes) > 3 else 0)
             ax.set_ylabel(label)
             ax.margins(y=0.15)
