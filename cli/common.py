@@ -29,10 +29,7 @@ def _defaulted(name: str) -> bool:
 
 def _given_top_level(config_path: str | None, overrides: tuple[str, ...]) -> set[str]:
     """Top-level fields (scheme, seed, ...) that the config file or a --set override sets."""
-    keys = {parse_set(e)[0][0] for e in overrides if "=" in e}
-    if config_path is not None:
-        keys |= set(read_toml(config_path, "config file"))
-    return keys
+    return {k[0] for k in given_keys(config_path, overrides)}
 
 
 def given_keys(config_path: str | None, overrides: tuple[str, ...], profile: str | None = None) -> set[tuple[str, ...]]:

@@ -1,9 +1,9 @@
 """`uavsec train`: train SCTPD or a benchmark with MADDPG."""
 from __future__ import annotations
 
-import click
-
 from pathlib import Path
+
+import click
 
 from uavsec.config import SCHEMES, Config, apply_profile, parse_set, with_overrides
 from uavsec.errors import UavsecError
@@ -30,7 +30,7 @@ SCHEME = click.Choice(SCHEMES)
               help="Continue the run in --out from its last checkpoint with the run's config.toml: to the "
                    "--episodes / --profile given now, else to the run's own target; --scheme defaults to "
                    "the run's. A --set, --config, --profile or option value that differs from the run's "
-                   "config.toml (other than the episode target) is refused, not ignored.")
+                   "config.toml is refused, not ignored, except the episode target, --threads and --device.")
 @click.option("--force", is_flag=True, help="Replace an existing run in --out (only a run: a folder that "
                                             "holds other files is refused).")
 @click.option("--device", default=None, help="cpu or cuda (default: the config's train.device, cpu).")
@@ -56,6 +56,7 @@ def command(scheme: str | None, episodes: int | None, seed: int | None, profile:
     if resume:  # what the command does not say: the stored run's
         target_given = profile is not None or ["train", "episodes"] in [parse_set(o)[0] for o in overrides]
         scheme, episodes = resume_defaults(out_dir, scheme, episodes, target_given)
+        options = _stored_runtime(out_dir, scheme, options)
     cfg = apply_profile(resolve_config(config_path, overrides, scheme=scheme, seed=seed), profile)
     given = {k: v for k, v in (options | {"episodes": episodes}).items() if v is not None}
     cfg = with_overrides(cfg, {"train": given})
@@ -78,3 +79,12 @@ def _refuse_resume_changes(run_dir: Path, cfg: Config, keys: set[tuple[str, ...]
     if changed:
         raise UavsecError(f"{run_dir}: --resume continues with the run's config.toml, but the command sets "
                           f"{'; '.join(changed)}; leave it out, or start a new run in another --out")
+
+
+def _stored_runtime(out_dir: str | None, scheme: str | None, options: dict) -> dict:
+    """--threads / --device for a resumed run: as given, else the run's own (resuming may change them)."""
+    run_dir = Path(out_dir) if out_dir else default_run_dir(scheme) if scheme else None
+    if run_dir is None or not (run_dir / "config.toml").is_file():
+        return options
+    stored = load_run_config(run_dir).train
+    return options | {k: getattr(stored, k) for k in ("threads", "device") if options.get(k) is None}

@@ -60,6 +60,11 @@ def test_force_replaces_a_run_and_what_uavsec_left_but_nothing_else(tmp_path: Pa
     (left / ".metrics.csv.abc.tmp").write_text("")
     train(tiny(episodes=1), left, progress=False, force=True)
     assert (left / "policy.pt").exists() and not (left / "error.log").exists()
+    (left / "notes.txt").write_text("mine")    # a user's file inside a run is not the run's to delete
+    (left / ".git").mkdir()
+    with pytest.raises(UavsecError, match=r"trial: is a uavsec run, but it also holds .git, notes.txt"):
+        train(tiny(episodes=1), left, progress=False, force=True)
+    assert (left / "notes.txt").exists() and (left / ".git").is_dir()
     notes = tmp_path / "notes"
     notes.mkdir()
     (notes / "todo.txt").write_text("mine")
@@ -163,3 +168,15 @@ def test_resume_defaults_come_from_the_stored_run(tmp_path: Path) -> None:
     assert resume_defaults(run, None, None, target_given=True) == ("ben1", None)   # a profile or --set decides
     assert resume_defaults(tmp_path / "none", None, None, target_given=False) == (None, None)
     assert resume_defaults(None, "sctpd", None, target_given=False) == ("sctpd", None)
+
+
+def test_resume_conflicts_name_changed_fields_but_not_episodes_threads_or_device() -> None:
+    from uavsec.config import with_overrides
+    from uavsec.stages.train import resume_conflicts
+
+    stored = tiny(episodes=3)
+    cfg = with_overrides(stored, {"train": {"episodes": 9, "threads": 2, "device": "cpu"},
+                                  "scenario": {"e_0": 100.0}})
+    keys = {("train", "episodes"), ("train", "threads"), ("train", "device"), ("scenario", "e_0"), ("seed",)}
+    assert resume_conflicts(stored, cfg, keys) == [f"scenario.e_0 = 100.0 (the run has {stored.scenario.e_0!r})"]
+    assert resume_conflicts(stored, cfg, {("train", "threads")}) == []   # runtime: resuming may change it

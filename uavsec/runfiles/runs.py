@@ -58,6 +58,12 @@ OPTIONAL_PER_AGENT = ("saturation",)
 REFERENCES = {"tour": "sctpd", "tour_ben2": "ben2", "optimised": None}
 FINAL_METRICS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")
 LAST_FRACTION = 0.1  # "final" training metrics = mean of the last 10% of episodes
+ERROR_LOG = "error.log"  # a failed sweep trial's traceback
+
+
+def _uavsec_entry(name: str) -> bool:
+    """eval-episode-N of a checkpoint's evaluation, or a temp file of an atomic write (``.NAME.XXXX.tmp``)."""
+    return name.startswith("eval-episode-") or (name.startswith(".") and name.endswith(".tmp"))
 
 
 # ---------------------------------------------------------------- one run folder
@@ -90,6 +96,24 @@ class RunFiles:
         return self.eval_dir / MCAP_NAME
 
     @property
+    def error_log(self) -> Path:
+        return self.root / ERROR_LOG
+
+    def holds_run(self) -> bool:
+        """A run's own files are here (what --resume continues and --force may replace)."""
+        return any(p.exists() for p in (self.config, self.metrics, self.checkpoint, self.policy))
+
+    def trained(self) -> Path | None:
+        """The first file that shows training happened here (metrics, checkpoint, policy), else None."""
+        return next((p for p in (self.metrics, self.checkpoint, self.policy) if p.exists()), None)
+
+    def foreign_entries(self) -> list[str]:
+        """Names in the folder that uavsec does not write into a run (a user's files, another tool's)."""
+        ours = {p.name for p in (self.config, self.clusters, self.metrics, self.checkpoint, self.policy,
+                                 self.eval_dir, self.lock, self.error_log)}
+        return sorted(p.name for p in self.root.iterdir() if p.name not in ours and not _uavsec_entry(p.name))
+
+    @property
     def summary(self) -> Path:
         return self.eval_dir / SUMMARY_NAME
 
@@ -114,7 +138,7 @@ def refuse_training_run(folder: str | Path, what: str) -> None:
     """Refuse (one line) to write ``what`` into a folder that holds a training run: its config.toml and
     clusters.json belong to its policy, and another scenario's would leave the policy unreadable."""
     files = RunFiles(Path(folder))
-    found = next((p for p in (files.metrics, files.checkpoint, files.policy) if p.exists()), None)
+    found = files.trained()
     if found is not None:
         raise UavsecError(f"{files.root}: holds a training run ({found.name}); write {what} into another folder")
 
@@ -204,7 +228,7 @@ def _check_metric_rows(path: Path, df: pd.DataFrame, columns: Sequence[str]) -> 
     """Every row complete (a cut-off or short row reads as empty cells), no value infinite (NaN is a loss
     before the first update), every episode once."""
     with open(path, newline="") as fh:
-        widths = [len(r) for r in csv.reader(fh)]
+        widths = [len(r) for r in csv.reader(fh) if r]   # a blank line is no row (pandas skips it too)
     short = next((i for i, w in enumerate(widths[1:], start=2) if w != widths[0]), None)
     if short is not None:
         raise InputFileError(f"{path}: row {short} has {widths[short - 1]} fields, the header {widths[0]} "
@@ -422,6 +446,21 @@ def _scheme_of(run_dir: Path) -> str:
     return load_config(run_dir / "config.toml").scheme
 
 
+def _runs_of(root: Path, scheme: str) -> list[Path]:
+    """The readable runs of ``scheme`` in ``root`` (folders named <scheme>*); a broken one is skipped while
+    another is readable, and named when it is the only candidate."""
+    found, broken = [], None
+    for d in (d for d in root.iterdir() if d.is_dir() and d.name.startswith(scheme) and (d / "metrics.csv").exists()):
+        try:
+            if _scheme_of(d) == scheme:
+                found.append(d)
+        except UavsecError as exc:
+            broken = broken or exc
+    if not found and broken is not None:
+        raise broken
+    return found
+
+
 def _sweep_paths(root: Path, schemes: Sequence[str]) -> tuple[list[Trial], dict[str, list[Path]], str]:
     """The done trials of a sweep folder, the runs of one grid point per scheme, and a note saying which."""
     trials = read_sweep(root)
@@ -446,13 +485,10 @@ def find_runs(runs_dir: str | Path = "runs", schemes: Sequence[str] = SCHEMES,
     if (root / SWEEP_FILE).exists():
         trials, paths, note = _sweep_paths(root, schemes)
     elif (root / "metrics.csv").exists():
-        s = _scheme_of(root)
-        if s is not None:
-            paths[s] = [root]
+        paths[_scheme_of(root)] = [root]
     elif root.is_dir():
         for s in schemes:
-            cands = [d for d in root.iterdir() if d.is_dir() and d.name.startswith(s)
-                     and (d / "metrics.csv").exists() and _scheme_of(d) == s]
+            cands = _runs_of(root, s)
             if cands:
                 paths[s] = [max(cands, key=lambda d: (d / "metrics.csv").stat().st_mtime)]
     elif root.exists():

@@ -167,18 +167,22 @@ def reference_rows(runs_dir: str | Path, notes: list[str] | None = None) -> list
 
 
 def _learned_runs(runs_dir: Path) -> list[tuple[str, str, Path]]:
-    """(row name, scheme, run) of every learned run: in a runs folder the run of each scheme that `plot` and
-    `claims` take (RUNS/<scheme>*, the newest), in a sweep folder every done trial (named by trial, e.g. sctpd-s0)."""
+    """(row name, scheme, run) of every learned run: in a runs folder RUNS/<scheme> (what `uavsec train` and
+    `reproduce` write), else the newest RUNS/<scheme>* as `plot` and `claims` take it; in a sweep folder every
+    done trial (named by trial, e.g. sctpd-s0)."""
     runset = find_runs(runs_dir)
     if (runs_dir / SWEEP_FILE).exists():
         found = [(p.name, s, p) for s in runset.schemes() for p in runset.paths[s]]
         if not found:
             raise InputFileError(runset.missing_message(SCHEMES[0]))
         return found
+    found = []
     for scheme in SCHEMES:
-        if not runset.has(scheme):
+        exact = default_run_dir(scheme, runs_dir)
+        if not (exact / "config.toml").exists() and not runset.has(scheme):
             raise InputFileError(runset.missing_message(scheme))
-    return [(scheme, scheme, runset.paths[scheme][0]) for scheme in SCHEMES]
+        found.append((scheme, scheme, exact if (exact / "config.toml").exists() else runset.paths[scheme][0]))
+    return found
 
 
 def evaluate_all(runs_dir: str | Path = "runs", out_dir: str | Path | None = None, force: bool = False,

@@ -136,7 +136,8 @@ def _reopen_run_dir(cfg: Config, files: RunFiles, notify: Callable[[str], None])
     run_cfg = load_run_config(files.root)
     if run_cfg.scheme != cfg.scheme:
         raise UavsecError(f"{files.root}: is a {run_cfg.scheme} run, not {cfg.scheme}; pass --scheme {run_cfg.scheme}")
-    run_cfg = with_overrides(run_cfg, {"train": {"episodes": cfg.train.episodes}})  # resuming may extend a run
+    # resuming may extend a run, and may run it with other threads or on another device (RESUME_MAY_CHANGE)
+    run_cfg = with_overrides(run_cfg, {"train": {k: getattr(cfg.train, k) for k in RESUME_MAY_CHANGE}})
     if has_checkpoint:
         return run_cfg, True
     logged = _episodes_logged(files.metrics)
@@ -155,8 +156,7 @@ def _prepare_run_dir(cfg: Config, files: RunFiles, resume: bool, force: bool,
     stored one; returns (config to use, whether a checkpoint is resumed)."""
     if resume:
         return _reopen_run_dir(cfg, files, notify)
-    exists = files.config.exists() or files.metrics.exists() or files.checkpoint.exists()
-    if exists and not force:
+    if files.holds_run() and not force:
         raise UavsecError(f"{files.root}: a run already exists; pass --resume to continue it or --force to replace it")
     if force:   # the folder exists (made by _training_lock); all of it goes but the lock this process holds
         for child in files.root.iterdir():
@@ -182,9 +182,12 @@ def _training_lock(files: RunFiles, resume: bool) -> contextlib.AbstractContextM
                                                     "folder; wait for it to end, or use another --out")
 
 
+RESUME_MAY_CHANGE = ("episodes", "threads", "device")   # train.* fields a resumed run takes from the caller's cfg
+
+
 def resume_conflicts(stored: Config, cfg: Config, keys: set[tuple[str, ...]]) -> list[str]:
     """The fields among ``keys`` (those a command set explicitly) on which ``cfg`` differs from the stored run's
-    configuration, as 'key = new (the run has old)'; ``train.episodes`` may differ (resuming extends a run)."""
+    configuration, as 'key = new (the run has old)'; the RESUME_MAY_CHANGE fields may differ."""
     cfg = resolve_run_config(cfg)[0]   # the stored precision is resolved too
 
     def value(c: Any, key: tuple[str, ...]) -> Any:
@@ -193,7 +196,7 @@ def resume_conflicts(stored: Config, cfg: Config, keys: set[tuple[str, ...]]) ->
         return c
 
     return [f"{'.'.join(k)} = {value(cfg, k)!r} (the run has {value(stored, k)!r})" for k in sorted(keys)
-            if k != ("train", "episodes") and value(cfg, k) != value(stored, k)]
+            if not (k[0] == "train" and k[-1] in RESUME_MAY_CHANGE) and value(cfg, k) != value(stored, k)]
 
 
 def resume_defaults(run_dir: str | Path | None, scheme: str | None, episodes: int | None,
@@ -316,32 +319,23 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, force: bool
         return _train(cfg, files, resume, force, progress, stop_after, notify)
 
 
-RUN_ENTRIES = ("config.toml", "clusters.json", "metrics.csv", "checkpoint.pt", "policy.pt", "eval", "error.log",
-               ".train.lock")   # what training, evaluation and a sweep trial write into a run folder
-
-
-def _written_by_uavsec(name: str) -> bool:
-    """A run folder's own entry: its files, eval-episode-N of a checkpoint, a hidden atomic-write temp."""
-    return name in RUN_ENTRIES or name.startswith(("eval-episode-", "."))
-
-
-def _is_run(files: RunFiles) -> bool:
-    """Whether the folder holds a run's own files (what --resume continues and --force may replace)."""
-    return any(p.exists() for p in (files.config, files.metrics, files.checkpoint, files.policy))
-
-
 def _refuse_before_writing(cfg: Config, files: RunFiles, resume: bool, force: bool) -> None:
     """What can be refused before the lock file or the folder is made: a device torch cannot see, nothing to
     resume, and --force on a folder that holds something other than a run (it would all be deleted)."""
     check_device(cfg.train.device)
     if resume and not (files.checkpoint.exists() or files.config.exists()):
         raise InputFileError(f"{files.root}: no uavsec run to resume (no checkpoint.pt); drop --resume to start one")
-    others = sorted(p.name for p in files.root.iterdir() if not _written_by_uavsec(p.name)) \
-        if files.root.is_dir() else []
-    if force and not resume and others and not _is_run(files):
+    if not (force and not resume and files.root.is_dir()):
+        return
+    try:
+        others = files.foreign_entries()
+    except OSError as exc:
+        raise UavsecError(f"{files.root}: cannot list the folder ({exc.strerror})") from None
+    if others:
         shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
-        raise UavsecError(f"{files.root}: is not a uavsec run (it holds {shown}); --force replaces only a run, "
-                          "so give another --out")
+        what = f"a uavsec run, but it also holds {shown}" if files.holds_run() else \
+            f"not a uavsec run (it holds {shown})"
+        raise UavsecError(f"{files.root}: is {what}; --force would delete them: move them or give another --out")
 
 
 def _train(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: bool, stop_after: int | None,

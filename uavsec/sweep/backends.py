@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..runfiles.atomic import read_json, write_text_atomic
+from ..runfiles.runs import RunFiles
 from ..config import config_from_dict
 from ..errors import ConfigError, UavsecError
 from .spec import EVAL_METRICS
@@ -116,8 +117,8 @@ def run_trial(task: dict) -> dict:
         out["error"] = _first_line(exc)
         if not isinstance(exc, UavsecError) and run_dir.is_dir():
             with contextlib.suppress(OSError, UavsecError):
-                write_text_atomic(run_dir / "error.log", traceback.format_exc())
-                out["error"] += f" (traceback in {run_dir / 'error.log'})"
+                write_text_atomic(RunFiles(run_dir).error_log, traceback.format_exc())
+                out["error"] += f" (traceback in {RunFiles(run_dir).error_log})"
     finally:
         _WORKER["busy"] = False
     out["episodes_done"] = _episodes_in(run_dir / "metrics.csv")

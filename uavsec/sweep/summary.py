@@ -6,7 +6,7 @@ import datetime as _dt
 import io
 import math
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from ..runfiles.atomic import read_json, write_text_atomic
 from ..errors import InputFileError
@@ -44,7 +44,8 @@ def read_metrics_rows(path: Path) -> list[dict]:
             except (KeyError, TypeError, ValueError):
                 ok = False
             if not ok:
-                raise InputFileError(f"{path}: row {i + 2} column {c}: expected a finite number, got {r.get(c)!r}")
+                got = "nothing (the row is shorter than the header)" if r.get(c) is None else repr(r.get(c))
+                raise InputFileError(f"{path}: row {i + 2} column {c}: expected a finite number, got {got}")
     return rows
 
 
@@ -53,7 +54,7 @@ def _agent_columns(rows: list[dict], prefixes: tuple[str, ...]) -> list[str]:
     return [c for c in (rows[0] if rows else {}) if c.startswith(prefixes)]
 
 
-def _agent_extreme(rows: list[dict], prefix: str, pick: Any) -> float | None:
+def _agent_extreme(rows: list[dict], prefix: str, pick: Callable[[list[float]], float]) -> float | None:
     """``pick`` (min or max) over the agents of each one's last-10% mean of its ``prefix`` column (None if none)."""
     vals = [v for c in _agent_columns(rows, (prefix,)) if (v := _mean_last_tenth(rows, c)) is not None]
     return pick(vals) if vals else None
