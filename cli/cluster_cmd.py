@@ -7,7 +7,7 @@ import click
 
 from uavsec.errors import UavsecError
 from uavsec.runfiles.atomic import check_folder
-from uavsec.runfiles.runs import refuse_training_run
+from uavsec.runfiles.runs import RunFiles, refuse_training_run
 from uavsec.model.clustering import save_clustering
 from uavsec.model.scenario import build_scenario
 
@@ -29,12 +29,13 @@ def command(config_path: str | None, overrides: tuple[str, ...], seed: int | Non
     check_folder(out_dir, "the clustering")  # before K-means: a bad --out fails fast, nothing written
     out = Path(out_dir)
     refuse_training_run(out, "a new clustering")   # its policy was trained on the clustering it has
-    if (out / "clusters.json").exists() and not force:
-        raise UavsecError(f"{out / 'clusters.json'}: already exists; pass --force to replace it")
+    clusters = RunFiles(out).clusters
+    if clusters.exists() and not force:
+        raise UavsecError(f"{clusters}: already exists; pass --force to replace it")
     cfg = resolve_config(config_path, overrides, seed=seed)
     scenario = build_scenario(cfg)
-    save_clustering(scenario.clustering, out / "clusters.json")
-    echo_path("clusters", out / "clusters.json")
+    save_clustering(scenario.clustering, clusters)
+    echo_path("clusters", clusters)
     from uavsec.plots.layout import plot_layout
 
     for p in plot_layout(scenario.clustering, scenario, out / "layout"):

@@ -74,9 +74,10 @@ def _read_linear(fh: io.BufferedReader) -> list[tuple[str, bytes]]:
 def read_slots(path: str | Path) -> tuple[dict, list[dict]]:
     """Read an episode log: (meta, slot messages sorted by slot, slot 0 first).
 
-    Uses the summary and index when present; otherwise (a killed writer, a file
-    without summary) reads linearly up to the last complete chunk and warns
-    (:class:`TruncatedLogWarning`) up to which slot it read.
+    Uses the summary and index when present; otherwise (a killed writer, a cut
+    copy: no end magic, or no summary) reads linearly up to the last complete chunk
+    and warns (:class:`TruncatedLogWarning`) up to which slot it read. A file that
+    ends as a finished log but does not read back (damaged records) is refused.
     """
     path = Path(path)
     try:

@@ -10,10 +10,10 @@ from typing import Any, Sequence
 
 from ..config import PROFILES, SCHEMES, Config, load_config, parse_set, toml_value
 from ..errors import ConfigError
-from ..runfiles.runs import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F401 (the sweep.json reader lives in runs)
+from ..runfiles.runs import SUMMARY_NUMBERS, SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION  # noqa: F401 (the sweep.json reader lives in runs)
 STATUSES = ("pending", "running", "done", "failed")
 TRAIN_METRICS = ("fst_mbit", "avg_cum_secrecy_mbit", "avg_fairness", "avg_speed")  # metrics.csv columns
-EVAL_METRICS = ("fst_mbit", "total_secrecy_mbit", "avg_fairness")                   # eval/summary.json keys
+EVAL_METRICS = SUMMARY_NUMBERS                                                        # eval/summary.json keys
 # over the per-agent metrics.csv columns: the lowest D's arrival rate and the most saturated agent's share of outputs
 AGENT_METRICS = {"min_d_home": ("arrived_D", min), "max_saturation": ("saturation_", max)}
 SUMMARY_METRICS = (tuple(f"train_{m}" for m in (*TRAIN_METRICS, *AGENT_METRICS))
