@@ -14,7 +14,8 @@ from .common import echo_path
               help="Table format.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Folder for uav_slots.<fmt> and user_slots.<fmt>.")
-def command(mcap_file: str, fmt: str, out_dir: str) -> None:
+@click.option("--force", is_flag=True, help="Replace tables of this format already in --out.")
+def command(mcap_file: str, fmt: str, out_dir: str, force: bool) -> None:
     """Export an episode log to uav_slots and user_slots tables.
 
     \b
@@ -25,14 +26,15 @@ def command(mcap_file: str, fmt: str, out_dir: str) -> None:
                 cum_secrecy_mbit,scheduled   (slots from 1)
 
     A log whose writer was killed (episode.mcap.partial) is read up to its last
-    flushed chunk, with a warning.
+    flushed chunk, with a warning. Tables already in --out are kept unless
+    --force is given.
     """
     from uavsec.runfiles.export import export_tables
     from uavsec.runfiles.telemetry_read import TruncatedLogWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TruncatedLogWarning)
-        paths = export_tables(mcap_file, fmt, out_dir)
+        paths = export_tables(mcap_file, fmt, out_dir, force)
     for w in caught:
         if issubclass(w.category, TruncatedLogWarning):
             click.echo(f"warning: {w.message}", err=True)

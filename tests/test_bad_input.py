@@ -288,6 +288,8 @@ CASES: dict[str, Case] = {
     "out_export_is_file": Case([*EXPORT, "{T}/f"], ["--out", "f", "is a file"], _write("f", "x")),
     "out_export_under_file": Case([*EXPORT, "{T}/f/tables"], ["f", "is a file", "folder"], _write("f", "x")),
     "out_export_deep_under_file": Case([*EXPORT, "{T}/f/a/b"], ["f", "is a file", "folder"], _write("f", "x")),
+    "out_export_exists": Case([*EXPORT, "{T}/o"], ["uav_slots.csv", "already exists", "--force"],
+                              lambda t, r: ((t / "o").mkdir(), (t / "o" / "uav_slots.csv").write_text("mine"))),
     "out_eval_is_file": Case(["eval", "--plan", "{PLAN}", "--out", "{T}/f"], ["f", "is a file"], _write("f", "x")),
     "out_eval_under_file": Case(["eval", "--plan", "{PLAN}", "--out", "{T}/f/tour"], ["f", "is a file"],
                                 _write("f", "x")),

@@ -121,3 +121,15 @@ def test_bad_format_and_bad_file(tmp_path):
     with pytest.raises(InputFileError, match="not an MCAP file"):
         export_tables(tmp_path / "x.mcap", "csv", tmp_path / "o")
     assert not (tmp_path / "o").exists()
+
+
+def test_existing_tables_are_replaced_only_with_force(run, tmp_path):
+    from uavsec.errors import UavsecError
+    out, _, _ = run
+    (tmp_path / "user_slots.csv").write_text("mine")
+    with pytest.raises(UavsecError, match="user_slots.csv: already exists"):
+        export_tables(out / "episode.mcap", "csv", tmp_path)
+    assert (tmp_path / "user_slots.csv").read_text() == "mine" and not (tmp_path / "uav_slots.csv").exists()
+    export_tables(out / "episode.mcap", "parquet", tmp_path)  # another format is another pair of tables
+    export_tables(out / "episode.mcap", "csv", tmp_path, force=True)
+    assert list(pd.read_csv(tmp_path / "user_slots.csv").columns) == USER_COLUMNS

@@ -30,6 +30,7 @@ UAV_COLUMNS = ("slot", "uav", "x", "y", "speed", "heading", "power_w", "energy_j
 USER_COLUMNS = ("slot", "user", "cluster", "x", "y", "secrecy_rate_mbps", "fairness_factor", "cum_secrecy_mbit",
                 "scheduled")
 FORMATS = ("csv", "parquet")
+TABLES = ("uav_slots", "user_slots")
 
 _NAN = float("nan")
 
@@ -62,19 +63,23 @@ def episode_tables(path: str | Path) -> dict[str, pd.DataFrame]:
     user = pd.DataFrame(user_rows, columns=list(USER_COLUMNS))
     for df in (uav, user):
         df["slot"] = df["slot"].astype(np.int64)
-    return {"uav_slots": uav, "user_slots": user}
+    return dict(zip(TABLES, (uav, user)))
 
 
-def export_tables(mcap_path: str | Path, fmt: str, out_dir: str | Path) -> list[Path]:
+def export_tables(mcap_path: str | Path, fmt: str, out_dir: str | Path, force: bool = False) -> list[Path]:
     """Write ``uav_slots.<fmt>`` and ``user_slots.<fmt>`` into ``out_dir``.
 
     The log is read and the folder checked before anything is written; both tables go to
-    temporary siblings first and are renamed only when both are complete.
+    temporary siblings first and are renamed only when both are complete. Tables already
+    in ``out_dir`` are replaced only with ``force`` (never overwrite silently).
     """
     if fmt not in FORMATS:
         raise UavsecError(f"--format {fmt!r}: accepted formats are {', '.join(FORMATS)}")
-    tables = episode_tables(mcap_path)
     out_dir = Path(out_dir)
+    existing = [p for p in (out_dir / f"{name}.{fmt}" for name in TABLES) if p.exists()]
+    if existing and not force:
+        raise UavsecError(f"{existing[0]}: already exists; pass --force to replace the tables")
+    tables = episode_tables(mcap_path)
     check_folder(out_dir, "the tables")
     with contextlib.ExitStack() as stack:
         written = []
