@@ -336,7 +336,7 @@ CASES: dict[str, Case] = {
                                      _then(_copy_run(), lambda r: (r / "clusters.json").write_text('{"users": 3}'))),
     "run_metrics_short_row": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "row 3", "fields"],
                                   _then(_copy_run(), _cut_last_row)),
-    "run_metrics_infinite": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "row 2", "fst_mbit", "not finite"],
+    "run_metrics_infinite": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "row 2", "fst_mbit", "finite number"],
                                  _then(_copy_run(), lambda r: _metrics_cell(r, "fst_mbit", "inf"))),
     "run_metrics_episode_twice": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "episode 1", "twice"],
                                       _then(_copy_run(), lambda r: _metrics_cell(r, "episode", "1", row=2))),

@@ -256,7 +256,7 @@ def test_bad_metrics_and_missing_sweep_are_one_line(tmp_path: Path) -> None:
     with pytest.raises(UavsecError, match=r"row 2 column fst_mbit: expected a finite number, got 'inf'"):
         sw.summarize(tmp_path)
     metrics.write_text("x\n")   # not a metrics table at all: not a trial with 0 episodes
-    with pytest.raises(UavsecError, match=r"metrics.csv: no column fst_mbit"):
+    with pytest.raises(UavsecError, match=r"metrics.csv: missing column\(s\) episode, fst_mbit"):
         sw.summarize(tmp_path)
     res = run_cli("sweep", "--seeds", "3-1", "--out", str(tmp_path / "new"))
     assert res.returncode == 2 and res.stderr.strip() == "error: --seeds: range 3-1 runs backwards (write 1-3)"

@@ -65,7 +65,7 @@ from .store import (  # noqa: F401
 from .summary import (  # noqa: F401
     aggregate,
     aggregate_table,
-    read_metrics_rows,
+    read_trial_metrics,
     progress_table,
     summarize,
     t_quantile_975,

@@ -8,69 +8,51 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import pandas as pd
+
 from ..runfiles.atomic import read_json, write_text_atomic
+from ..runfiles.runs import read_metrics_table
 from ..errors import InputFileError
 from .spec import AGENT_METRICS, EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
 from .store import read_sweep_file, sweep_is_running
 
 
-def _mean_last_tenth(rows: list[dict], column: str) -> float | None:
-    """Mean of ``column`` over the last ceil(N/10) episodes (at least one)."""
-    vals = [float(r[column]) for r in rows if r.get(column) not in (None, "")]
-    if not vals:
+def _mean_last_tenth(df: pd.DataFrame, column: str) -> float | None:
+    """Mean of ``column`` over the last ceil(N/10) episodes with a value (at least one)."""
+    vals = df[column].dropna() if column in df else pd.Series(dtype=float)
+    if vals.empty:
         return None
-    k = max(1, -(-len(vals) // 10))
-    return sum(vals[-k:]) / k
+    tail = vals.iloc[-math.ceil(len(vals) / 10):].tolist()
+    return sum(tail) / len(tail)  # summed as Python floats, left to right: the committed summaries' numbers
 
 
-def read_metrics_rows(path: Path) -> list[dict]:
-    """metrics.csv as dicts ([] if missing)."""
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        return []
-    reader = csv.DictReader(io.StringIO(text))
-    missing = [c for c in TRAIN_METRICS if text.strip() and c not in (reader.fieldnames or [])]
-    if missing:
-        raise InputFileError(f"{path}: no column {missing[0]} (not a uavsec metrics.csv)")
-    rows = list(reader)
-    agent_cols = _agent_columns(rows, tuple(prefix for prefix, _ in AGENT_METRICS.values()))
-    for i, r in enumerate(rows):
-        for c in (*TRAIN_METRICS, *agent_cols):
-            if c not in TRAIN_METRICS and r.get(c) in (None, ""):
-                continue
-            try:
-                ok = math.isfinite(float(r[c]))
-            except (KeyError, TypeError, ValueError):
-                ok = False
-            if not ok:
-                got = "nothing (the row is shorter than the header)" if r.get(c) is None else repr(r.get(c))
-                raise InputFileError(f"{path}: row {i + 2} column {c}: expected a finite number, got {got}")
-    return rows
+def read_trial_metrics(path: Path) -> pd.DataFrame:
+    """A trial's metrics.csv, finished or still being written (empty if none yet), checked by the run reader."""
+    if not path.exists() or not path.read_text().strip():
+        return pd.DataFrame(columns=["episode", *TRAIN_METRICS])
+    return read_metrics_table(path, ["episode", *TRAIN_METRICS], "not a uavsec metrics.csv", _AGENT_PREFIXES)
 
 
-def _agent_columns(rows: list[dict], prefixes: tuple[str, ...]) -> list[str]:
-    """The per-agent columns (``arrived_D1``, ``saturation_J``, ...) of a metrics table that start with a prefix."""
-    return [c for c in (rows[0] if rows else {}) if c.startswith(prefixes)]
+_AGENT_PREFIXES = tuple(prefix for prefix, _ in AGENT_METRICS.values())
 
 
-def _agent_extreme(rows: list[dict], prefix: str, pick: Callable[[list[float]], float]) -> float | None:
+def _agent_extreme(df: pd.DataFrame, prefix: str, pick: Callable[[list[float]], float]) -> float | None:
     """``pick`` (min or max) over the agents of each one's last-10% mean of its ``prefix`` column (None if none)."""
-    vals = [v for c in _agent_columns(rows, (prefix,)) if (v := _mean_last_tenth(rows, c)) is not None]
+    vals = [v for c in df.columns if c.startswith(prefix) and (v := _mean_last_tenth(df, c)) is not None]
     return pick(vals) if vals else None
 
 
 def trial_summary(run_dir: Path) -> dict[str, float | None]:
     """Final metrics of one run: train_* = mean of the last 10% of episodes (train_min_d_home: the lowest D's
     arrival rate; train_max_saturation: the most saturated agent's), eval_* from eval/summary.json."""
-    rows = read_metrics_rows(run_dir / "metrics.csv")
-    out: dict[str, float | None] = {f"train_{m}": _mean_last_tenth(rows, m) for m in TRAIN_METRICS}
-    out |= {f"train_{m}": _agent_extreme(rows, prefix, pick) for m, (prefix, pick) in AGENT_METRICS.items()}
+    df = read_trial_metrics(run_dir / "metrics.csv")
+    out: dict[str, float | None] = {f"train_{m}": _mean_last_tenth(df, m) for m in TRAIN_METRICS}
+    out |= {f"train_{m}": _agent_extreme(df, prefix, pick) for m, (prefix, pick) in AGENT_METRICS.items()}
     path = run_dir / "eval" / "summary.json"
     summ: dict = read_json(path) if path.exists() else {}
     for m in EVAL_METRICS:
         out[f"eval_{m}"] = float(summ[m]) if m in summ else None
-    out["episodes"] = len(rows)
+    out["episodes"] = len(df)
     return out
 
 
