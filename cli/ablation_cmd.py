@@ -27,7 +27,7 @@ def command(rows: tuple[str, ...], scheme: str, last: int, until: int | None, ou
       uavsec ablation all=runs/abl/full no-penalty=runs/abl/off_penalty no-warm-up=runs/abl/off_warmup
     """
     from uavsec.stages.ablation import ablation_markdown, ablation_table
-    from uavsec.runfiles.atomic import write_text_atomic
+    from uavsec.atomic import write_text_atomic
 
     folders = {}
     for item in rows:

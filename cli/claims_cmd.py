@@ -33,7 +33,7 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
       uavsec claims --runs-dir figures/paper5/data   # the committed 5-seed reproduction
       uavsec claims --runs-dir runs/sweep --out claims.md
     """
-    from uavsec.runfiles.atomic import write_text_atomic
+    from uavsec.atomic import write_text_atomic
     from uavsec.stages.claims import claims_report
     from uavsec.runfiles.runs import find_runs
 

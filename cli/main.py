@@ -113,7 +113,7 @@ def _usage_line(exc: click.ClickException) -> str:
 
 def _os_error_line(exc: OSError) -> str:
     """A refused path as one line; 'a file where a folder should be' names that file."""
-    from uavsec.runfiles.atomic import file_in_the_way
+    from uavsec.atomic import file_in_the_way
 
     if exc.filename and isinstance(exc, (NotADirectoryError, FileExistsError)):
         blocker = file_in_the_way(exc.filename)

@@ -1,7 +1,7 @@
 """Import layering: physics below everything, figures on the run-files layer, nothing on the CLI.
 
-- the per-equation physics modules import nothing of the environment, the learner, I/O,
-  figures, the sweep or the CLI;
+- the model (physics and geometry) imports nothing of the environment, the learner, the run-files
+  layer, figures, the sweep or the CLI, and the learner nothing above it (files through ``uavsec.atomic``);
 - ``uavsec.plots`` (and the run-files layer it stands on) loads neither the environment, the
   learner, the sweep runner nor torch, and the figures draw from a run folder alone;
 - no module of the package imports the CLI.
@@ -55,10 +55,17 @@ def offending(loaded: list[str], banned: tuple[str, ...]) -> list[str]:
 
 @pytest.mark.parametrize("name", PHYSICS + GEOMETRY)
 def test_physics_imports_nothing_above_it(name):
-    banned = NOT_UNDER_PHYSICS + (IO if name in PHYSICS else ())
+    banned = NOT_UNDER_PHYSICS + IO
     mods = imported_modules(PKG / "model" / f"{name}.py")
     bad = [m for m in mods if any(m == f"uavsec.{b}" or m.startswith(f"uavsec.{b}.") for b in banned)]
     assert not bad, f"uavsec.model.{name} imports {bad}"
+
+
+def test_learner_imports_nothing_above_it():
+    above = ("stages", "plots", "cli", "sweep", "optimise") + IO
+    for path in (PKG / "learner").glob("*.py"):
+        bad = [m for m in imported_modules(path) if any(m == f"uavsec.{b}" or m.startswith(f"uavsec.{b}.") for b in above)]
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
 
 
 def test_physics_loads_no_environment_learner_or_torch():

@@ -223,7 +223,7 @@ def test_pace_and_time_left_of_running_trials() -> None:
 
 
 def test_a_trial_of_a_killed_sweep_is_not_running(tmp_path: Path) -> None:
-    from uavsec.runfiles.atomic import exclusive_lock, lock_is_held
+    from uavsec.atomic import exclusive_lock, lock_is_held
 
     lock = tmp_path / ".sweep.lock"
     assert not lock_is_held(lock) and not lock.exists()  # probing creates nothing

@@ -76,7 +76,7 @@ def test_force_replaces_a_run_and_what_uavsec_left_but_nothing_else(tmp_path: Pa
 def test_a_folder_being_trained_is_refused(tmp_path: Path) -> None:
     """Two trainings in one folder would interleave their checkpoints: while one holds the folder's lock,
     another is refused in one line, also with --force (which must not delete the other's files)."""
-    from uavsec.runfiles.atomic import exclusive_lock
+    from uavsec.atomic import exclusive_lock
     from uavsec.runfiles.runs import RunFiles
 
     run = tmp_path / "run"

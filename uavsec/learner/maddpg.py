@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..runfiles.atomic import atomic_path
+from ..atomic import atomic_path
 from ..config import TrainConfig
 from ..errors import ConfigError, InputFileError
 from .buffer import Batch, ReplayBuffer

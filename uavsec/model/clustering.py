@@ -9,7 +9,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from sklearn.cluster import KMeans
 
-from ..runfiles.atomic import read_json, write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 
 

@@ -12,7 +12,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ..runfiles.atomic import check_folder, write_text_atomic
+from ..atomic import check_folder, write_text_atomic
 from ..runfiles.runs import refuse_training_run
 from ..config import Config, config_from_dict, to_dict, to_toml
 from ..errors import UavsecError

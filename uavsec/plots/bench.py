@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ..runfiles.atomic import read_json, write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..errors import InputFileError
 from ..runfiles.runs import REFERENCES
 from .style import (FORMATS, PAGE_IN, Drawn, finish, new_figure, order_schemes, panel_title, scheme_color,

@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from ..runfiles.atomic import write_text_atomic
+from ..atomic import write_text_atomic
 from ..model.channel import ChannelParams, a2a_gain, a2g_gain, interference_limited_rate
 from ..config import Config, load_config
 from ..errors import InputFileError

@@ -17,7 +17,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ..runfiles.atomic import atomic_path
+from ..atomic import atomic_path
 from ..config import SCHEMES
 from ..errors import UavsecError
 

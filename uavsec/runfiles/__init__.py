@@ -1,2 +1,2 @@
 """The run-files layer: run folder layout and discovery, the MCAP per-slot log (writer and reader), CSV/Parquet
-export and atomic writes. Figures, claims and export stand on it; it loads no environment, learner or torch."""
+export. Figures, claims and export stand on it; it loads no environment, learner or torch."""

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path, check_folder
+from ..atomic import atomic_path, check_folder
 from ..errors import UavsecError
 from .telemetry_read import read_slots
 

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from .atomic import read_json
+from ..atomic import read_json
 from ..config import SCHEMES, Config, config_from_dict, load_config
 from ..errors import ConfigError, InputFileError, UavsecError
 from .export import UAV_COLUMNS, USER_COLUMNS, episode_tables

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runfiles.atomic import read_json, write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..config import SCHEMES
 from ..env.core import SecureUavEnv
 from ..errors import InputFileError

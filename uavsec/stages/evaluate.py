@@ -11,7 +11,7 @@ from typing import Any
 
 from ..model.clustering import Clustering, save_clustering
 from ..config import Config
-from ..runfiles.atomic import check_folder, write_text_atomic
+from ..atomic import check_folder, write_text_atomic
 from ..env.core import SecureUavEnv
 from ..errors import UavsecError
 from .metrics import Controller, episode_summary, run_episode

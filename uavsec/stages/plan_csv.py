@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..runfiles.atomic import atomic_path
+from ..atomic import atomic_path
 from ..config import Config
 from ..errors import InputFileError, UavsecError
 

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from .. import __version__
-from ..runfiles.atomic import atomic_path, check_folder, exclusive_lock, write_text_atomic
+from ..atomic import atomic_path, check_folder, exclusive_lock, write_text_atomic
 from ..model.clustering import save_clustering
 from ..config import Config, to_toml, with_overrides
 from ..env.core import ACT_DIM, NUM_SCALARS, SecureUavEnv

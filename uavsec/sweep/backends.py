@@ -15,7 +15,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..runfiles.atomic import read_json, write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..runfiles.runs import RunFiles
 from ..config import config_from_dict
 from ..errors import ConfigError, UavsecError

@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 
 from ..errors import InputFileError, UavsecError
-from ..runfiles.atomic import atomic_dir, check_folder, read_json, write_text_atomic
+from ..atomic import atomic_dir, check_folder, read_json, write_text_atomic
 from ..runfiles.runs import RunFiles
 from .spec import EVAL_METRICS, SWEEP_FILE, SweepSpec, is_trial_name
 from .store import load_spec, read_sweep_file, trial_state

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .. import __version__
-from ..runfiles.atomic import exclusive_lock, lock_is_held, write_text_atomic
+from ..atomic import exclusive_lock, lock_is_held, write_text_atomic
 from ..errors import InputFileError
 from ..runfiles.runs import eval_is_current, read_sweep_file  # noqa: F401 (read_sweep_file: re-exported by uavsec.sweep)
 from .spec import SWEEP_FILE, SWEEP_FORMAT, SWEEP_VERSION, SweepSpec, Trial

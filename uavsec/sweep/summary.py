@@ -10,7 +10,7 @@ from typing import Any, Callable, Sequence
 
 import pandas as pd
 
-from ..runfiles.atomic import read_json, write_text_atomic
+from ..atomic import read_json, write_text_atomic
 from ..runfiles.runs import read_metrics_table
 from ..errors import InputFileError
 from .spec import AGENT_METRICS, EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial

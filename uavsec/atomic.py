@@ -1,7 +1,8 @@
 """Files: atomic outputs (write into a temporary sibling, then rename into place) and checked reads.
 
 A crash or a bad input therefore never leaves a half-written file or folder, and a
-missing or malformed input is one line that names the file.
+missing or malformed input is one line that names the file. A base module beside ``errors``:
+the clustering stage, the learner and every layer above write through it.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
-from ..errors import InputFileError, UavsecError
+from .errors import InputFileError, UavsecError
 
 
 def _umask() -> int:
