@@ -11,7 +11,10 @@ from .common import config_options, echo_path, resolve_config
 
 
 def _headline(summary: dict) -> str:
-    fair = ", ".join(f"{k} {v:.3f}" for k, v in summary["final_fairness"].items())
+    latch, by_d = summary.get("latched_from_slot", {}), summary.get("fst_by_d_mbit", {})
+    fair = ", ".join(f"{k} {v:.3f}" + (f" (FST {by_d[k]:.1f} Mbit, " if k in by_d else " (")
+                     + (f"latched from slot {latch[k]})" if latch.get(k) else "never latched)")
+                     for k, v in summary["final_fairness"].items())
     arrived = ", ".join(f"{a} {'yes' if u['arrived'] else 'no'}" for a, u in summary["uavs"].items())
     ended = f" (ended by {summary['ended_by']})" if "ended_by" in summary else ""
     return (f"slots {summary['slots']}{ended}  FST {summary['fst_mbit']:.1f} Mbit  "
@@ -43,8 +46,9 @@ def command(plan_path: str | None, bench: str | None, run_dir: str | None, runs_
     A plan ends at its last slot or when every UAV's energy is spent, whichever
     comes first; a trained policy flies deterministically (no exploration noise)
     until the energy is spent. Writes episode.mcap (per-slot log, opens in
-    Foxglove; export it with `uavsec export`) and summary.json (FST, total
-    secrecy throughput, fairness, energy, arrival, violations).
+    Foxglove; export it with `uavsec export`) and summary.json (FST, also per D,
+    total secrecy throughput, fairness and the slot from which each D's fairness
+    latch was set (eqn:4.17), energy, arrival, violations).
 
     \b
     Examples:

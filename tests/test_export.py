@@ -133,3 +133,17 @@ def test_existing_tables_are_replaced_only_with_force(run, tmp_path):
     export_tables(out / "episode.mcap", "parquet", tmp_path)  # another format is another pair of tables
     export_tables(out / "episode.mcap", "csv", tmp_path, force=True)
     assert list(pd.read_csv(tmp_path / "user_slots.csv").columns) == USER_COLUMNS
+
+
+def test_summary_splits_fst_by_d_and_names_the_latch_slot_as_the_logged_tables_do(run):
+    """summary.json's per-D FST is the cluster's sum of factor x rate over its scheduled users in user_slots,
+    and its latch slot the first slot the D's fairness_met is true in uav_slots (eqn:4.17, eqn:4.21)."""
+    _, summary, tables = run
+    user, uav = tables["user_slots"], tables["uav_slots"]
+    served = user[user["scheduled"]]
+    by_cluster = (served["fairness_factor"] * served["secrecy_rate_mbps"]).groupby(served["cluster"]).sum()
+    assert summary["fst_by_d_mbit"] == pytest.approx(by_cluster.to_dict(), rel=1e-9)
+    assert sum(summary["fst_by_d_mbit"].values()) == pytest.approx(summary["fst_mbit"], rel=1e-9)
+    for d, slot in summary["latched_from_slot"].items():
+        met = uav[(uav["uav"] == d) & (uav["fairness_met"] == True)]["slot"]  # noqa: E712 (nullable boolean)
+        assert slot == (int(met.min()) if len(met) else None)

@@ -160,6 +160,23 @@ def run_episode(overrides, policy="random", seed=0):
     return env, records
 
 
+ONE_D = ["scenario.num_uavs=1", "scenario.uav_start=[[200.0, 0.0]]", "scenario.uav_end=[[200.0, 0.0]]"]
+
+
+@pytest.mark.parametrize("users, latched", [("[[200.0, 0.0]]", 2), ("[[200.0, 0.0], [500.0, 500.0]]", None)])
+def test_latch_slot_by_hand(users, latched):
+    """A hovering D above its only user: Jain is 1 after slot 1, so the latch (eqn:4.17, on f[n-1]) is set
+    from slot 2 on and every slot's FST is the D's; with a second user that is never served, Jain stays
+    at 1/2 and the latch never sets."""
+    from uavsec.stages.metrics import episode_summary
+    n_users = users.count("[") - 1
+    env, records = run_episode([*ONE_D, f"scenario.num_users={n_users}", f"scenario.user_positions={users}"], "hover")
+    summary = episode_summary(env, records)
+    assert summary["latched_from_slot"] == {"D1": latched}
+    assert summary["fst_by_d_mbit"]["D1"] == pytest.approx(summary["fst_mbit"], rel=1e-12)
+    assert summary["fst_mbit"] > 0
+
+
 def finite_record(rec):
     for name in ("pos", "eve_pos", "speed", "heading", "power", "energy", "scheduled_rate", "jain", "user_secrecy",
                  "user_factor", "user_rcum", "reward"):

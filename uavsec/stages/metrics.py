@@ -75,8 +75,27 @@ def episode_metrics(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, f
     return out
 
 
+def fst_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, float]:
+    """Each D's share of R^sum (eqn:4.21): sum over slots of I_{m,u}[n] R^sec_{m,u}[n] delta_t of its scheduled user."""
+    out = np.zeros(env.num_d)
+    for r in records:
+        served = r.scheduled >= 0
+        out[served] += r.user_factor[r.scheduled[served]] * r.scheduled_rate[served] * env.s.slot_s
+    return {f"D{m + 1}": float(out[m]) for m in range(env.num_d)}
+
+
+def latched_from_slot(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, int | None]:
+    """The first slot whose fairness latch I_m[n] is set, per D (eqn:4.17); None if it never was."""
+    out: dict[str, int | None] = {f"D{m + 1}": None for m in range(env.num_d)}
+    for r in records:
+        for m in np.flatnonzero(r.latch):
+            out[f"D{m + 1}"] = out[f"D{m + 1}"] or int(r.slot)
+    return out
+
+
 def episode_summary(env: SecureUavEnv, records: list[SlotRecord]) -> dict:
-    """summary.json of an evaluation: FST, total secrecy throughput, fairness, energy, arrival, violations."""
+    """summary.json of an evaluation: FST (also per D), total secrecy throughput, fairness and the slot each
+    cluster's latch set, energy, arrival, violations."""
     met = episode_metrics(env, records)
     last = records[-1] if records else None
     return {
@@ -85,7 +104,9 @@ def episode_summary(env: SecureUavEnv, records: list[SlotRecord]) -> dict:
         "fst_mbit": met["fst_mbit"],
         "total_secrecy_mbit": met["total_secrecy_mbit"],
         "avg_fairness": met["avg_fairness"],
+        "fst_by_d_mbit": fst_by_d(env, records),
         "final_fairness": {f"D{m + 1}": float(last.jain[m]) if last else 0.0 for m in range(env.num_d)},
+        "latched_from_slot": latched_from_slot(env, records),
         "user_cum_secrecy_mbit": {f"U{k + 1}": float(last.user_rcum[k]) if last else 0.0
                                   for k in range(env.num_users)},
         "avg_speed": met["avg_speed"],
