@@ -26,14 +26,14 @@ def _mean_last_tenth(df: pd.DataFrame, column: str) -> float | None:
     return sum(tail) / len(tail)  # summed as Python floats, left to right: the committed summaries' numbers
 
 
+_AGENT_PREFIXES = tuple(prefix for prefix, _ in AGENT_METRICS.values())
+
+
 def read_trial_metrics(path: Path) -> pd.DataFrame:
     """A trial's metrics.csv, finished or still being written (empty if none yet), checked by the run reader."""
-    if not path.exists() or not path.read_text().strip():
+    if not path.exists() or not path.read_bytes().strip():
         return pd.DataFrame(columns=["episode", *TRAIN_METRICS])
     return read_metrics_table(path, ["episode", *TRAIN_METRICS], "not a uavsec metrics.csv", _AGENT_PREFIXES)
-
-
-_AGENT_PREFIXES = tuple(prefix for prefix, _ in AGENT_METRICS.values())
 
 
 def _agent_extreme(df: pd.DataFrame, prefix: str, pick: Callable[[list[float]], float]) -> float | None:
