@@ -11,8 +11,8 @@ from .common import config_options, echo_path, resolve_config
 
 
 def _headline(summary: dict) -> str:
-    latch, by_d = summary.get("latched_from_slot", {}), summary.get("fst_by_d_mbit", {})
-    fair = ", ".join(f"{k} {v:.3f}" + (f" (FST {by_d[k]:.1f} Mbit, " if k in by_d else " (")
+    latch, by_d = summary.get("latched_from_slot", {}), summary.get("fst_by_d_mbit", {})  # absent in old summaries
+    fair = ", ".join(f"{k} {v:.3f} (FST {by_d.get(k, float('nan')):.1f} Mbit, "
                      + (f"latched from slot {latch[k]})" if latch.get(k) else "never latched)")
                      for k, v in summary["final_fairness"].items())
     arrived = ", ".join(f"{a} {'yes' if u['arrived'] else 'no'}" for a, u in summary["uavs"].items())

@@ -233,7 +233,7 @@ def read_metrics_table(path: Path, need: Sequence[str], what: str, also: tuple[s
 
 def _check_metric_rows(path: Path, df: pd.DataFrame, columns: Sequence[str]) -> None:
     """Every row complete (a cut-off or short row reads as empty cells), every value a number and not
-    infinite (NaN is a loss before the first update), every episode once."""
+    infinite (NaN is a loss before the first update), every episode once; leaves ``columns`` as floats."""
     with open(path, newline="") as fh:
         widths = [len(r) for r in csv.reader(fh) if r]   # a blank line is no row (pandas skips it too)
     short = next((i for i, w in enumerate(widths[1:], start=2) if w != widths[0]), None)

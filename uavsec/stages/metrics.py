@@ -86,11 +86,9 @@ def fst_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, float]:
 
 def latched_from_slot(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, int | None]:
     """The first slot whose fairness latch I_m[n] is set, per D (eqn:4.17); None if it never was."""
-    out: dict[str, int | None] = {f"D{m + 1}": None for m in range(env.num_d)}
-    for r in records:
-        for m in np.flatnonzero(r.latch):
-            out[f"D{m + 1}"] = out[f"D{m + 1}"] or int(r.slot)
-    return out
+    latch = np.stack([r.latch for r in records]) if records else np.zeros((0, env.num_d), bool)  # (N, M)
+    first = latch.argmax(0)
+    return {f"D{m + 1}": int(records[first[m]].slot) if latch[:, m].any() else None for m in range(env.num_d)}
 
 
 def episode_summary(env: SecureUavEnv, records: list[SlotRecord]) -> dict:
