@@ -322,7 +322,9 @@ def test_bench_table_and_figure(tmp_path):
     for s in ("sctpd", "ben1", "ben2"):
         env = make_env(s)
         summaries[s] = [episode_summary(env, run_episode(env, tour_policy(env, np.random.default_rng(0))))]
-    summaries["sctpd"] = [dict(summaries["sctpd"][0], fst_mbit=v) for v in (10.0, 20.0, 30.0)]
+    summaries["sctpd"] = [dict(summaries["sctpd"][0], fst_mbit=v, latched_from_slot={"D1": slot, "D2": None})
+                          for v, slot in ((10.0, 40), (20.0, None), (30.0, 7))]
+    summaries["ben1"][0].pop("latched_from_slot")   # a summary from before the latch was recorded
     d = bench.bench(summaries, tmp_path)
     assert {p.name for p in d.paths} == {"bench.png", "bench.pdf", "bench.csv", "bench.md"}
     assert len(d.figure.axes) == 3 and all(len(ax.patches) == 3 for ax in d.figure.axes)
@@ -341,7 +343,8 @@ def test_bench_table_and_figure(tmp_path):
     assert md[0].startswith("| Scheme | Seeds | FST (Mbit)") and len(md) == 5
     assert "20.0 ± 24.8" in md[2]
     home = sum(u["arrived"] for u in summaries["sctpd"][0]["uavs"].values())
-    assert md[2].endswith(f"| {3 * home} of 9 |") and (row["uavs_home"], row["uavs"]) == (3 * home, 9)
+    assert md[2].endswith(f"| {3 * home} of 9 | 2 of 6 |") and (row["uavs_home"], row["uavs"]) == (3 * home, 9)
+    assert md[3].endswith(" | - |")   # unknown, not "0 of 2"
 
 
 def test_sweep_figure(tmp_path):

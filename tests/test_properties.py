@@ -175,6 +175,9 @@ def test_latch_slot_by_hand(users, latched):
     assert summary["latched_from_slot"] == {"D1": latched}
     assert summary["fst_by_d_mbit"]["D1"] == pytest.approx(summary["fst_mbit"], rel=1e-12)
     assert summary["fst_mbit"] > 0
+    from uavsec.stages.bench import bench_row
+    row = bench_row("one-d", summary)   # the comparison's columns carry both
+    assert row["latched_from_slot_D1"] == ("" if latched is None else latched) and row["fst_D1"] == summary["fst_mbit"]
 
 
 def finite_record(rec):

@@ -55,6 +55,10 @@ def _values(summary: dict, source: str) -> dict[str, float]:
         out["energy_left_j"] = float(np.mean([u["energy_left_j"] for u in uavs.values()])) if uavs else np.nan
         out["arrived"] = float(np.mean([bool(u["arrived"]) for u in uavs.values()])) if uavs else np.nan
         out["uavs_home"], out["uavs"] = float(sum(bool(u["arrived"]) for u in uavs.values())), float(len(uavs))
+        # eqn:4.17: a summary from before uavsec recorded the latch counts as unknown (NaN), not as unlatched
+        latch = summary.get("latched_from_slot")
+        out["clusters_latched"], out["clusters"] = ((float(sum(v is not None for v in latch.values())),
+                                                     float(len(latch))) if latch else (np.nan, np.nan))
     except (KeyError, TypeError, ValueError) as exc:
         raise InputFileError(f"{source}: summary lacks {exc} (expected uavsec's eval summary.json)") from None
     return out
@@ -69,7 +73,8 @@ def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str
     """One row per scheme: learned (1; 0 for the ``references`` rows that follow), n (seeds), then
     ``<metric>`` (mean) and ``<metric>_ci95`` (half-width, NaN for one seed) for FST, total secrecy
     throughput, mean fairness, energy left, arrival (the share of UAVs home), then ``uavs_home`` of ``uavs``
-    (counted over the seeds)."""
+    and ``clusters_latched`` of ``clusters`` (the D's whose fairness latch, eqn:4.17, was set; NaN when a
+    summary predates ``latched_from_slot``), counted over the seeds."""
     rows = []
     groups = [(s, summaries[s], 1) for s in order_schemes(list(summaries))]
     groups += [(name, [d], 0) for name, d in (references or {}).items()]
@@ -80,13 +85,15 @@ def bench_table(summaries: Mapping[str, Sequence[dict]], references: Mapping[str
             mean, half, _ = mean_ci(np.array([v[key] for v in vals]))
             row[key], row[f"{key}_ci95"] = float(mean[0]), float(half[0])
         row |= {k: int(sum(v[k] for v in vals)) for k in ("uavs_home", "uavs")}
+        row |= {k: float(sum(v[k] for v in vals)) for k in ("clusters_latched", "clusters")}
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def bench_markdown(table: pd.DataFrame) -> str:
-    """The table in Markdown: 'mean ± CI' cells when several seeds; the UAVs home as 'k of N' over the seeds."""
-    heads = ["Scheme", "Seeds"] + [label for _, label, _ in BENCH_METRICS + EXTRA]
+    """The table in Markdown: 'mean ± CI' cells when several seeds; the UAVs home and the clusters latched
+    as 'k of N' over the seeds."""
+    heads = ["Scheme", "Seeds"] + [label for _, label, _ in BENCH_METRICS + EXTRA] + ["Clusters latched"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for _, r in table.iterrows():
         cells = [_label(r["scheme"]), str(int(r["n"]))]
@@ -98,6 +105,8 @@ def bench_markdown(table: pd.DataFrame) -> str:
             if np.isfinite(r[f"{key}_ci95"]):
                 cell += " ± " + fmt.format(r[f"{key}_ci95"])
             cells.append(cell)
+        latched = np.isfinite(r["clusters"]) and r["clusters"] > 0
+        cells.append(f"{int(r['clusters_latched'])} of {int(r['clusters'])}" if latched else "-")
         lines.append("| " + " | ".join(cells) + " |")
     if (table["learned"] == 0).any():
         lines.append("\n\\* not learned: a reference plan (scripted tour, or `uavsec optimise` with full model knowledge).")
