@@ -253,9 +253,15 @@ def _check_metric_rows(path: Path, df: pd.DataFrame, columns: Sequence[str]) -> 
         raise InputFileError(f"{path}: episode {int(dup.iloc[0])} appears twice (row {dup.index[0] + 2})")
 
 
+def last_block(n: int) -> int:
+    """Episodes in the first / last 10% of ``n`` (at least one): the block every "final" training metric
+    (here, in the sweep summary and in the claims) averages over."""
+    return max(1, math.ceil(LAST_FRACTION * n))
+
+
 def final_metrics(df: pd.DataFrame, columns: Sequence[str] = FINAL_METRICS) -> dict[str, float]:
     """Mean of the last 10% of episodes (at least one) of each column."""
-    n = max(1, math.ceil(LAST_FRACTION * len(df)))
+    n = last_block(len(df))
     return {c: float(df[c].iloc[-n:].mean()) for c in columns}
 
 

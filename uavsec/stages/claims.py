@@ -35,7 +35,6 @@ is missing; one whose logged numbers are missing (losses never logged) is "not h
 from __future__ import annotations
 
 import contextlib
-import math
 import warnings
 from dataclasses import dataclass
 from typing import Iterator, Mapping, Sequence
@@ -44,8 +43,8 @@ import numpy as np
 import pandas as pd
 
 from ..config import SCHEMES
+from ..runfiles.runs import last_block as block
 
-LAST_FRACTION = 0.1
 WELL_ABOVE = 0.1
 SPEED_RANGE = (9.0, 13.0)
 ACCEL_START_RANGE = (0.3, 0.7)
@@ -80,11 +79,6 @@ class Claim:
 
 
 Metrics = Mapping[str, Sequence[pd.DataFrame]]
-
-
-def block(n: int) -> int:
-    """Episodes in the first / last 10% block (at least one)."""
-    return max(1, math.ceil(LAST_FRACTION * n))
 
 
 def seed_curve(tables: Sequence[pd.DataFrame], column: str) -> np.ndarray:

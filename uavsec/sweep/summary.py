@@ -11,18 +11,18 @@ from typing import Any, Callable, Sequence
 import pandas as pd
 
 from ..atomic import read_json, write_text_atomic
-from ..runfiles.runs import read_metrics_table
+from ..runfiles.runs import last_block, read_metrics_table
 from ..errors import InputFileError
 from .spec import AGENT_METRICS, EVAL_METRICS, SUMMARY_METRICS, SWEEP_FILE, TRAIN_METRICS, Trial
 from .store import read_sweep_file, sweep_is_running
 
 
 def _mean_last_tenth(df: pd.DataFrame, column: str) -> float | None:
-    """Mean of ``column`` over the last ceil(N/10) episodes with a value (at least one)."""
+    """Mean of ``column`` over the last 10% (:func:`last_block`) of the episodes with a value."""
     vals = df[column].dropna() if column in df else pd.Series(dtype=float)
     if vals.empty:
         return None
-    tail = vals.iloc[-math.ceil(len(vals) / 10):].tolist()
+    tail = vals.iloc[-last_block(len(vals)):].tolist()
     return sum(tail) / len(tail)  # summed as Python floats, left to right: the committed summaries' numbers
 
 
