@@ -28,6 +28,7 @@ COMMANDS = {
     "claims": "claims_cmd",
     "optimise": "optimise_cmd",
     "ablation": "ablation_cmd",
+    "latch": "latch_cmd",
 }
 # one-line help shown by `uavsec --help` without importing torch and friends
 SUMMARIES = {
@@ -42,6 +43,7 @@ SUMMARIES = {
     "claims": "Recompute the paper's eight Section IV claims from saved runs.",
     "optimise": "Optimised open-loop reference plan (full model knowledge) -> plan.csv.",
     "ablation": "Compare learner ablations (one sweep folder per row): FST, arrival, saturation.",
+    "latch": "What the fairness latch adds along a plan, and its worth to a discounting learner.",
 }
 
 

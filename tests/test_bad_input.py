@@ -181,6 +181,8 @@ CASES: dict[str, Case] = {
     "cli_unknown_command": Case(["trian"], ["trian", "train"]),
     "cli_missing_argument": Case(["export", "--out", "{T}/o"], ["FILE.mcap"]),
     "cli_eval_neither": Case(["eval", "--out", "{T}/o"], ["--plan", "--bench"]),
+    "cli_latch_bad_gamma": Case(["latch", "--plan", "{PLAN}", "--gamma", "0.9,1.5"], ["--gamma", "[0, 1]", "1.5"]),
+    "cli_latch_bad_slots": Case(["latch", "--plan", "{PLAN}", "--at", "1,x"], ["--at", "'1,x'", "numbers"]),
     "cli_episodes_zero": Case(["train", "--episodes", "0", "--out", "{T}/r", *TINY_SET], ["train.episodes", ">= 1"]),
     "cli_threads_negative": Case(["train", "--threads", "-2", "--out", "{T}/r"], ["train.threads", ">= 0"]),
     # --- TOML configs and --set

@@ -75,12 +75,18 @@ def episode_metrics(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, f
     return out
 
 
-def fst_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, float]:
-    """Each D's share of R^sum (eqn:4.21): sum over slots of I_{m,u}[n] R^sec_{m,u}[n] delta_t of its scheduled user."""
-    out = np.zeros(env.num_d)
-    for r in records:
+def fst_per_slot_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> np.ndarray:
+    """(N, M) each D's part of R^ins[n] (eqn:4.20): I_{m,u}[n] R^sec_{m,u}[n] delta_t of its scheduled user."""
+    out = np.zeros((len(records), env.num_d))
+    for n, r in enumerate(records):
         served = r.scheduled >= 0
-        out[served] += r.user_factor[r.scheduled[served]] * r.scheduled_rate[served] * env.s.slot_s
+        out[n, served] = r.user_factor[r.scheduled[served]] * r.scheduled_rate[served] * env.s.slot_s
+    return out
+
+
+def fst_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, float]:
+    """Each D's share of R^sum (eqn:4.21): its part of R^ins (:func:`fst_per_slot_by_d`) summed over the slots."""
+    out = fst_per_slot_by_d(env, records).sum(0)
     return {f"D{m + 1}": float(out[m]) for m in range(env.num_d)}
 
 
