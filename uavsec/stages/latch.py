@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from ..config import Config
-from ..env.core import SecureUavEnv
+from ..env.core import SecureUavEnv, SlotRecord
 from ..model.scenario import Scenario
 from .metrics import fst_per_slot_by_d, latched_from_slot, run_episode
 from .plan_csv import Plan, plan_policy
@@ -49,7 +49,7 @@ def without_latch(cfg: Config) -> Config:
     return dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, k_f=math.inf))
 
 
-def _fly(cfg: Config, scenario: Scenario, plan: Plan) -> tuple[SecureUavEnv, list]:
+def _fly(cfg: Config, scenario: Scenario, plan: Plan) -> tuple[SecureUavEnv, list[SlotRecord]]:
     env = SecureUavEnv(cfg, scenario)
     return env, run_episode(env, plan_policy(plan), max_slots=plan.num_slots)
 
@@ -59,7 +59,7 @@ def latch_value(cfg: Config, scenario: Scenario, plan: Plan) -> LatchValue:
     env, with_latch = _fly(cfg, scenario, plan)
     _, without = _fly(without_latch(cfg), scenario, plan)
     if len(with_latch) != len(without):  # the latch moves no UAV: a mismatch is a bug, not an input
-        raise AssertionError(f"the flights differ in length ({len(with_latch)} and {len(without)} slots)")
+        raise RuntimeError(f"the flights differ in length ({len(with_latch)} and {len(without)} slots)")
     return LatchValue([f"D{m + 1}" for m in range(env.num_d)], fst_per_slot_by_d(env, with_latch),
                       fst_per_slot_by_d(env, without), latched_from_slot(env, with_latch))
 
