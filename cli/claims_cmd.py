@@ -18,7 +18,10 @@ from .common import echo_path, parse_runs
               help="Scheme on which claims 4-8 (speed, violations, losses, arrival) are judged.")
 @click.option("--out", "out_file", default=None, type=click.Path(dir_okay=False),
               help="Also write the table to this Markdown file (atomically).")
-def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: str | None) -> None:
+@click.option("--critic-fit", is_flag=True,
+              help="Claim 7 with a scale: for each --scheme run with a checkpoint.pt, the final critics' loss over "
+                   "the whole replay buffer against the variance of their TD targets (seconds per run).")
+def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: str | None, critic_fit: bool) -> None:
     """Print the claims table: held / not held, with the measured numbers.
 
     Claims are judged on the training metrics (metrics.csv) of every scheme's
@@ -32,6 +35,7 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
       uavsec claims                               # runs/<scheme>/
       uavsec claims --runs-dir figures/paper5/data   # the committed 5-seed reproduction
       uavsec claims --runs-dir runs/sweep --out claims.md
+      uavsec claims --runs-dir runs/sweep --critic-fit   # + how well the critics fit (runs with checkpoints)
     """
     from uavsec.atomic import write_text_atomic
     from uavsec.stages.claims import claims_report
@@ -48,3 +52,14 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
     click.echo(table, nl=False)
     if out_file:
         echo_path("table", out_file)
+    if critic_fit:
+        _echo_critic_fit([p for p in runset.paths.get(scheme, []) if (p / "checkpoint.pt").is_file()], scheme)
+
+
+def _echo_critic_fit(runs: list, scheme: str) -> None:
+    from uavsec.stages.critic_fit import critic_fit_table, run_critic_fit
+
+    if not runs:
+        raise UavsecError(f"--critic-fit: no {scheme} run here has a checkpoint.pt (committed data keeps only "
+                          "policy.pt; a run or sweep folder that trained has one)")
+    click.echo("\n" + critic_fit_table({p.name: run_critic_fit(p) for p in runs}), nl=False)

@@ -1,0 +1,62 @@
+"""The critic-fit diagnostic of claim 7 (`uavsec claims --critic-fit`): the loss it reports is the learner's."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import cli_in_process as run_cli
+from uavsec.config import load_config
+from uavsec.env.core import SecureUavEnv
+from uavsec.learner.diagnostics import critic_fit, whole_buffer
+from uavsec.model.scenario import build_scenario
+from uavsec.stages.train import make_learner, train
+
+TINY = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
+        "train.hidden=[32, 32]", "train.checkpoint_every=2", "train.threads=1"]
+
+
+def filled_learner(n: int = 200, seed: int = 0):
+    """A fresh learner and a buffer of ``n`` random transitions: every 10th is an agent's last step,
+    and agent 0 is inactive in every 7th."""
+    cfg = load_config(None, TINY)
+    env = SecureUavEnv(cfg, build_scenario(cfg))
+    agent, buffer = make_learner(cfg, env)
+    rng = np.random.default_rng(seed)
+    A, D = env.num_agents, env.obs_dim
+    for k in range(n):
+        active = np.ones(A)
+        active[0] = 0.0 if k % 7 == 0 else 1.0
+        buffer.add(rng.normal(size=(A, D)), rng.uniform(-1, 1, (A, 3)), rng.normal(size=A),
+                   rng.normal(size=(A, D)), np.full(A, float(k % 10 == 9)), active)
+    return agent, buffer
+
+
+def test_total_is_the_loss_the_learner_minimises():
+    """critic_step returns, per agent, the active-weighted mean squared TD error it steps on (computed
+    before its Adam step): the diagnostic's total over the same batch must be that number."""
+    agent, buffer = filled_learner()
+    batch = whole_buffer(buffer)
+    fits = critic_fit(agent, batch)
+    loss = agent.critic_step(batch)
+    np.testing.assert_allclose([f.mean_sq_td_error for f in fits], loss.numpy(), rtol=1e-5)
+    assert fits[0].transitions == 200 - len(range(0, 200, 7)) and fits[1].transitions == 200
+    assert all(0.0 < f.terminal_share < 1.0 and f.unexplained > 0 for f in fits)
+
+
+def test_terminal_share_by_hand():
+    """The share of the squared error from last steps, from the per-transition errors by hand."""
+    agent, buffer = filled_learner(seed=1)
+    batch = whole_buffer(buffer)
+    with torch.no_grad():
+        err2 = (agent.critic(batch.obs, batch.act) - agent.td_target(batch)).square()[1].numpy()
+    done = batch.done[:, 1].numpy() > 0
+    assert critic_fit(agent, batch)[1].terminal_share == pytest.approx(err2[done].sum() / err2.sum(), rel=1e-5)
+
+
+def test_cli_on_a_trained_run(tmp_path, monkeypatch, capsys):
+    run = train(load_config(None, [*TINY, "train.episodes=2"]), tmp_path / "sctpd", progress=False)
+    code, out, err = run_cli(["claims", "--run", f"sctpd={run}", "--critic-fit"], monkeypatch, capsys)
+    assert code == 0, err
+    rows = [line for line in out.splitlines() if line.startswith("| sctpd |")]
+    assert [r.split(" | ")[2] for r in rows] == ["D1", "D2", "J"] and all(" | 2 | " in r for r in rows)
