@@ -20,7 +20,8 @@ from .common import echo_path, parse_runs
               help="Also write the table to this Markdown file (atomically).")
 @click.option("--critic-fit", is_flag=True,
               help="Claim 7 with a scale: for each --scheme run with a checkpoint.pt, the final critics' loss over "
-                   "the whole replay buffer against the variance of their TD targets (seconds per run).")
+                   "the whole replay buffer against the variance of their TD targets, below the claims (and in "
+                   "--out); seconds per run.")
 def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: str | None, critic_fit: bool) -> None:
     """Print the claims table: held / not held, with the measured numbers.
 
@@ -45,6 +46,9 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
     if not runset.schemes():
         raise UavsecError(f"no runs in {runs_dir}: train some with `uavsec train --scheme S` or `uavsec reproduce`")
     table = claims_report(runset.metrics_by_seed(runset.schemes()), scheme)
+    if critic_fit:   # before anything is written: a run without a checkpoint leaves no half-written file
+        table += "\n" + _critic_fit_table([p for p in runset.paths.get(scheme, []) if (p / "checkpoint.pt").is_file()],
+                                           scheme)
     if out_file:
         write_text_atomic(out_file, table)  # first, so a bad --out prints nothing but its error
     if runset.note:
@@ -52,14 +56,12 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
     click.echo(table, nl=False)
     if out_file:
         echo_path("table", out_file)
-    if critic_fit:
-        _echo_critic_fit([p for p in runset.paths.get(scheme, []) if (p / "checkpoint.pt").is_file()], scheme)
 
 
-def _echo_critic_fit(runs: list, scheme: str) -> None:
+def _critic_fit_table(runs: list, scheme: str) -> str:
     from uavsec.stages.critic_fit import critic_fit_table, run_critic_fit
 
     if not runs:
         raise UavsecError(f"--critic-fit: no {scheme} run here has a checkpoint.pt (committed data keeps only "
                           "policy.pt; a run or sweep folder that trained has one)")
-    click.echo("\n" + critic_fit_table({p.name: run_critic_fit(p) for p in runs}), nl=False)
+    return critic_fit_table({p.name: run_critic_fit(p) for p in runs})

@@ -22,7 +22,8 @@ def _numbers(text: str, what: str, cast: type) -> list:
 @click.option("--gamma", "gammas", default="0.9", show_default=True, metavar="G[,G...]",
               help="Discount factors to value the latch's gain with (the paper's train.gamma is 0.9).")
 @click.option("--at", "at", default=DEFAULT_AT, show_default=True, metavar="SLOT[,SLOT...]",
-              help="Slots at which to give the discounted worth (each D's latch slot is added).")
+              help="Slots at which to give the discounted worth (each D's latch slot is added; slots outside "
+                   "the flown episode are left out).")
 @click.option("--out", "out_file", default=None, type=click.Path(dir_okay=False),
               help="Also write the tables to this Markdown file (atomically).")
 def command(plan_path: str, config_path: str | None, overrides: tuple[str, ...], gammas: str, at: str,
@@ -53,7 +54,10 @@ def command(plan_path: str, config_path: str | None, overrides: tuple[str, ...],
     cfg = resolve_config(config_path, overrides)
     plan = read_plan(plan_path, cfg)
     value = latch_value(cfg, build_scenario(cfg), plan)
-    slots += sorted({s for s in value.latched_from.values() if s is not None} - set(slots))
+    slots = sorted(set(slots) | {s for s in value.latched_from.values() if s is not None})
+    if not cfg.fair_scheduling:
+        click.echo(f"note: {cfg.scheme} is rewarded on the total secrecy throughput: the latch changes its FST, "
+                   "not its reward", err=True)
     table = latch_table(value, gamma_list, slots)
     if out_file:
         write_text_atomic(out_file, table)

@@ -8,7 +8,7 @@ import torch
 from conftest import cli_in_process as run_cli
 from uavsec.config import load_config
 from uavsec.env.core import SecureUavEnv
-from uavsec.learner.diagnostics import critic_fit, whole_buffer
+from uavsec.learner.diagnostics import critic_fit
 from uavsec.model.scenario import build_scenario
 from uavsec.stages.train import make_learner, train
 
@@ -36,7 +36,7 @@ def test_total_is_the_loss_the_learner_minimises():
     """critic_step returns, per agent, the active-weighted mean squared TD error it steps on (computed
     before its Adam step): the diagnostic's total over the same batch must be that number."""
     agent, buffer = filled_learner()
-    batch = whole_buffer(buffer)
+    batch = buffer.latest(len(buffer))
     fits = critic_fit(agent, batch)
     loss = agent.critic_step(batch)
     np.testing.assert_allclose([f.mean_sq_td_error for f in fits], loss.numpy(), rtol=1e-5)
@@ -45,13 +45,23 @@ def test_total_is_the_loss_the_learner_minimises():
 
 
 def test_terminal_share_by_hand():
-    """The share of the squared error from last steps, from the per-transition errors by hand."""
+    """The share of the squared error from last steps, and 1 - R^2 of the others, by hand on agent 0,
+    which is inactive in every 7th transition (those count nowhere)."""
     agent, buffer = filled_learner(seed=1)
-    batch = whole_buffer(buffer)
+    batch = buffer.latest(len(buffer))
     with torch.no_grad():
-        err2 = (agent.critic(batch.obs, batch.act) - agent.td_target(batch)).square()[1].numpy()
-    done = batch.done[:, 1].numpy() > 0
-    assert critic_fit(agent, batch)[1].terminal_share == pytest.approx(err2[done].sum() / err2.sum(), rel=1e-5)
+        y = agent.td_target(batch)[0].numpy()
+        err2 = (agent.critic(batch.obs, batch.act)[0].numpy() - y) ** 2
+    act, done = batch.active[:, 0].numpy() > 0, batch.done[:, 0].numpy() > 0
+    fit = critic_fit(agent, batch)[0]
+    assert fit.terminal_share == pytest.approx(err2[act & done].sum() / err2[act].sum(), rel=1e-5)
+    boot = act & ~done
+    assert fit.unexplained == pytest.approx(err2[boot].mean() / y[boot].var(), rel=1e-4)
+
+
+def test_empty_batch_is_nan_not_an_error():
+    agent, buffer = filled_learner(n=0)
+    assert all(f.transitions == 0 and np.isnan(f.unexplained) for f in critic_fit(agent, buffer.latest(0)))
 
 
 def test_cli_on_a_trained_run(tmp_path, monkeypatch, capsys):

@@ -77,5 +77,18 @@ def test_table_and_cli(monkeypatch, capsys, tmp_path):
 
 def test_table_leaves_out_slots_past_the_episode():
     cfg = load_config(None, ONE_D_OVER_ITS_USER)
-    text = latch_table(latch_value(cfg, build_scenario(cfg), hover_plan(cfg)), [0.9], [1, 2, 10 ** 6])
-    assert "worth at slot 2 |" in text and str(10 ** 6) not in text
+    text = latch_table(latch_value(cfg, build_scenario(cfg), hover_plan(cfg)), [0.9], [1, 3, 10 ** 6])
+    assert "worth at slot 3 |" in text and str(10 ** 6) not in text
+
+
+def test_cli_adds_the_latch_slot_in_order(monkeypatch, capsys, tmp_path):
+    """The hovering D latches at slot 2: the CLI adds it to --at, between 1 and 3."""
+    plan = tmp_path / "hover.csv"
+    cfg = load_config(None, ONE_D_OVER_ITS_USER)
+    rows = [f"{n + 1},{a},0,0,{p}" for n, cmd in enumerate(hover_plan(cfg, 30).commands)
+            for a, p in zip(hover_plan(cfg).agents, cmd[:, 2])]
+    plan.write_text("slot,uav,speed,heading,power\n" + "\n".join(rows) + "\n")
+    code, out, err = run_cli(["latch", "--plan", str(plan), "--at", "3,1", *[a for s in ONE_D_OVER_ITS_USER
+                                                                            for a in ("--set", s)]], monkeypatch, capsys)
+    assert code == 0, err
+    assert "| worth at slot 1 | worth at slot 2 | worth at slot 3 |" in out

@@ -177,7 +177,8 @@ def test_latch_slot_by_hand(users, latched):
     assert summary["fst_mbit"] > 0
     from uavsec.stages.bench import bench_row
     row = bench_row("one-d", summary)   # the comparison's columns carry both
-    assert row["latched_from_slot_D1"] == ("" if latched is None else latched) and row["fst_D1"] == summary["fst_mbit"]
+    assert row["latched_from_slot_D1"] == ("never" if latched is None else latched)
+    assert row["fst_D1"] == summary["fst_by_d_mbit"]["D1"]
 
 
 def finite_record(rec):

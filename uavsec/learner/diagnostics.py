@@ -3,38 +3,47 @@
 The critic loss of ``metrics.csv`` is an absolute number, so "near 0" needs a scale. Here every stored
 transition's squared TD error (the loss of :meth:`MADDPG.critic_step`, alg:algorithm1) is set against the
 variance of the targets it is fitted to, and split into the agent's last step (``done``: no bootstrap; the
-+-kappa_ar arrival term of eqn:4.31) and all others.
++-kappa_ar arrival term of eqn:4.31) and all others. Undefined ratios (no such transitions, targets that
+do not vary, rewards that are all 0) are NaN.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
+from torch import Tensor
 
-from .buffer import Batch, ReplayBuffer
+from .buffer import Batch
 from .maddpg import MADDPG
 
 
 @dataclass(frozen=True)
 class CriticFit:
-    """One agent's fit over the active transitions of a buffer."""
+    """One agent's fit over the active transitions of a batch (the last three over the bootstrapped ones)."""
 
     transitions: int          # active transitions
     mean_sq_td_error: float   # the critic loss over all of them
     terminal_share: float     # of the summed squared error, the part from the agent's last steps
-    target_var: float         # variance of the TD targets y of the other (bootstrapped) transitions
-    unexplained: float        # their mean squared TD error / target_var (0: a perfect fit)
-    mean_abs_reward: float    # mean |r| of those transitions, the scale of one slot
+    target_var: float         # variance of the TD targets y of the bootstrapped (not last) transitions
+    unexplained: float        # their mean squared TD error / target_var: 1 - R^2 of the fit (0: perfect)
+    rms_per_reward: float     # their RMS TD error / their mean |r|: the error in slots of reward
 
 
-def whole_buffer(buffer: ReplayBuffer) -> Batch:
-    """Every stored transition as one batch, oldest row first in storage order."""
-    return buffer._view(buffer.storage[: len(buffer)])
+def _ratio(num: Tensor | float, den: Tensor | float) -> float:
+    num, den = float(num), float(den)
+    return num / den if den > 0 and math.isfinite(num) else math.nan
+
+
+def _mean(x: Tensor) -> float:
+    return float(x.mean()) if x.numel() else math.nan
 
 
 @torch.no_grad()
 def critic_fit(agent: MADDPG, batch: Batch) -> list[CriticFit]:
     """Per agent (env order), the squared TD errors of ``batch`` and what they are relative to."""
+    if batch.rew.shape[0] == 0:   # the networks cannot run on no rows
+        return [CriticFit(0, *[math.nan] * 5) for _ in range(batch.rew.shape[1])]
     y = agent.td_target(batch)                                            # (A, B)
     with agent._autocast():
         err2 = (agent.critic(batch.obs, batch.act).to(y.dtype) - y).square()
@@ -42,10 +51,11 @@ def critic_fit(agent: MADDPG, batch: Batch) -> list[CriticFit]:
     out = []
     for i in range(y.shape[0]):
         act, boot = active[i], active[i] & ~done[i]
-        total = err2[i][act].sum()
+        target_var = float(y[i][boot].var(correction=0)) if boot.any() else math.nan
         out.append(CriticFit(
-            transitions=int(act.sum()), mean_sq_td_error=float(err2[i][act].mean()),
-            terminal_share=float(err2[i][act & done[i]].sum() / total) if total > 0 else 0.0,
-            target_var=float(y[i][boot].var()), unexplained=float(err2[i][boot].mean() / y[i][boot].var()),
-            mean_abs_reward=float(batch.rew.t()[i][boot].abs().mean())))
+            transitions=int(act.sum()), mean_sq_td_error=_mean(err2[i][act]),
+            terminal_share=_ratio(err2[i][act & done[i]].sum(), err2[i][act].sum()),
+            target_var=target_var, unexplained=_ratio(_mean(err2[i][boot]), target_var),
+            rms_per_reward=_ratio(math.sqrt(_mean(err2[i][boot])) if boot.any() else math.nan,
+                                  _mean(batch.rew.t()[i][boot].abs()))))
     return out

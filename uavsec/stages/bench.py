@@ -97,12 +97,12 @@ def evaluate_run(run_dir: str | Path, out_dir: str | Path | None = None, *, sche
 
 def bench_row(scheme: str, summary: dict, learned: bool = True) -> dict:
     """One comparison row: FST, secrecy throughput, fairness, each D's FST (eqn:4.21) and the slot its
-    fairness latch set (eqn:4.17; empty: never), and per UAV energy left, arrival, violations."""
+    fairness latch set (eqn:4.17; 'never'), and per UAV energy left, arrival, violations."""
     row = {"scheme": scheme, "learned": int(learned)} | {k: summary[k] for k in BENCH_COLUMNS[1:]}
     for name, fst in summary.get("fst_by_d_mbit", {}).items():   # absent from summaries older than both
         row[f"fst_{name}"] = fst
-        slot = summary["latched_from_slot"][name]
-        row[f"latched_from_slot_{name}"] = "" if slot is None else slot
+        slot = summary.get("latched_from_slot", {}).get(name)
+        row[f"latched_from_slot_{name}"] = "never" if slot is None else slot
     for name, u in summary["uavs"].items():
         row[f"energy_left_{name}"] = u["energy_left_j"]
         row[f"arrived_{name}"] = int(u["arrived"])

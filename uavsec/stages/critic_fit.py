@@ -2,14 +2,14 @@
 from the learner and replay buffer of ``RUN/checkpoint.pt``."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Mapping
 
 from ..env.core import SecureUavEnv
-from ..errors import InputFileError
-from ..learner.diagnostics import CriticFit, critic_fit, whole_buffer
+from ..learner.diagnostics import CriticFit, critic_fit
 from ..runfiles.runs import RunFiles, load_run_config, load_run_scenario
-from .train import load_checkpoint, make_learner
+from .train import load_checkpoint, load_learner_state, make_learner
 
 
 def run_critic_fit(run_dir: str | Path) -> tuple[int, dict[str, CriticFit]]:
@@ -19,22 +19,22 @@ def run_critic_fit(run_dir: str | Path) -> tuple[int, dict[str, CriticFit]]:
     cfg = load_run_config(run_dir)
     env = SecureUavEnv(cfg, load_run_scenario(run_dir, cfg))
     agent, buffer = make_learner(cfg, env)
-    try:
-        agent.load_state_dict(state["agent"], where=str(files.checkpoint))
-        buffer.load_state_dict(state["buffer"])
-    except (KeyError, RuntimeError, ValueError) as exc:
-        raise InputFileError(f"{files.checkpoint}: does not fit this run ({str(exc).splitlines()[0][:160]})") from None
-    return int(state["episode"]), dict(zip(env.agents, critic_fit(agent, whole_buffer(buffer))))
+    episode = load_learner_state(state, files.checkpoint, agent, buffer)
+    return episode, dict(zip(env.agents, critic_fit(agent, buffer.latest(len(buffer)))))
+
+
+def _cell(value: float, fmt: str) -> str:
+    return format(value, fmt) if math.isfinite(value) else "-"
 
 
 def critic_fit_table(fits: Mapping[str, tuple[int, Mapping[str, CriticFit]]]) -> str:
     """Markdown, one row per run and agent: the critic loss over the buffer and what it is relative to."""
     heads = ["run", "episode", "agent", "transitions", "critic loss (mean sq. TD error)", "from last steps",
-             "var of the targets", "unexplained", "RMS TD error / mean |reward|"]
+             "var of the targets", "unexplained", "RMS TD error / mean reward"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for run, (episode, per_agent) in fits.items():
         for a, f in per_agent.items():
-            lines.append(f"| {run} | {episode} | {a} | {f.transitions} | {f.mean_sq_td_error:.4f} | "
-                         f"{f.terminal_share:.1%} | {f.target_var:.1f} | {f.unexplained:.2%} | "
-                         f"{f.mean_sq_td_error ** 0.5 / f.mean_abs_reward:.2f} |")
+            cells = [_cell(f.mean_sq_td_error, ".4f"), _cell(f.terminal_share, ".1%"), _cell(f.target_var, ".1f"),
+                     _cell(f.unexplained, ".2%"), _cell(f.rms_per_reward, ".2f")]
+            lines.append(f"| {run} | {episode} | {a} | {f.transitions} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -9,8 +9,10 @@ flights have the same slots, and their per-slot, per-D FST (eqn:4.20) differ by 
 
 A learner sees that gain through its return: the critic's target at slot n is
 sum_j gamma^j r[n + j], so a gain g[n'] that arrives at slot n' is worth gamma^(n' - n) g[n'] to the
-decision at slot n (:func:`discounted`). The reward of every agent carries kappa_th R^ins (eqn:4.32),
-so the gain in Mbit is the part of the reward the latch adds, before that scale.
+decision at slot n (:func:`discounted`). Under fair scheduling every agent's reward carries the sum of
+the D's R^ins, weighted kappa_th, or kappa_nth once the UAV is returning (eqn:4.32), so a D's gain in Mbit
+is its part of what the latch adds to every reward, before those weights. Ben1 is rewarded on the total
+secrecy throughput instead: the latch changes its FST, not its reward.
 """
 from __future__ import annotations
 
@@ -50,6 +52,7 @@ def without_latch(cfg: Config) -> Config:
 
 
 def _fly(cfg: Config, scenario: Scenario, plan: Plan) -> tuple[SecureUavEnv, list[SlotRecord]]:
+    """The plan's slot records in a fresh environment of ``cfg``."""
     env = SecureUavEnv(cfg, scenario)
     return env, run_episode(env, plan_policy(plan), max_slots=plan.num_slots)
 

@@ -86,7 +86,9 @@ def fst_per_slot_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> np.ndarra
 
 def fst_by_d(env: SecureUavEnv, records: list[SlotRecord]) -> dict[str, float]:
     """Each D's share of R^sum (eqn:4.21): its part of R^ins (:func:`fst_per_slot_by_d`) summed over the slots."""
-    out = fst_per_slot_by_d(env, records).sum(0)
+    out = np.zeros(env.num_d)
+    for row in fst_per_slot_by_d(env, records):   # slot by slot, as R^sum accumulates (numpy's sum is pairwise)
+        out += row
     return {f"D{m + 1}": float(out[m]) for m in range(env.num_d)}
 
 

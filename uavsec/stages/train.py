@@ -243,17 +243,24 @@ def _restore_state(state: dict, files: RunFiles, agent: MADDPG, buffer: ReplayBu
 
     metrics.csv is rewritten from the checkpoint, dropping rows logged after it.
     """
-    try:
-        agent.load_state_dict(state["agent"], where=str(files.checkpoint))
-        buffer.load_state_dict(state["buffer"])
-    except InputFileError as exc:
-        raise InputFileError(f"{files.checkpoint}: {exc}" if str(files.checkpoint) not in str(exc) else str(exc)) from None
-    except (KeyError, RuntimeError, ValueError) as exc:
-        raise InputFileError(f"{files.checkpoint}: does not fit this scenario ({str(exc).splitlines()[0][:160]})") from None
+    episode = load_learner_state(state, files.checkpoint, agent, buffer)
     torch.set_rng_state(state["torch_rng"])
     rows = list(state["metrics"])
     _write_metrics(files.metrics, columns, rows)
-    return rows, int(state["episode"])
+    return rows, episode
+
+
+def load_learner_state(state: dict, checkpoint: Path, agent: MADDPG, buffer: ReplayBuffer) -> int:
+    """Load a checkpoint's learner and replay buffer into ``agent`` and ``buffer``; returns its episode.
+    Whatever does not fit is one line naming ``checkpoint``."""
+    try:
+        agent.load_state_dict(state["agent"], where=str(checkpoint))
+        buffer.load_state_dict(state["buffer"])
+        return int(state["episode"])
+    except InputFileError as exc:
+        raise InputFileError(f"{checkpoint}: {exc}" if str(checkpoint) not in str(exc) else str(exc)) from None
+    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+        raise InputFileError(f"{checkpoint}: does not fit this scenario ({str(exc).splitlines()[0][:160]})") from None
 
 
 @dataclass
