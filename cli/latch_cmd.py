@@ -16,8 +16,11 @@ def _numbers(text: str, what: str, cast: type) -> list:
 
 
 @click.command("latch")
-@click.option("--plan", "plan_path", required=True, type=click.Path(dir_okay=False),
+@click.option("--plan", "plan_path", default=None, type=click.Path(dir_okay=False),
               help="Plan CSV (slot,uav,speed,heading,power), e.g. the plan.csv that `uavsec optimise` wrote.")
+@click.option("--episode", "episode_dir", default=None, type=click.Path(file_okay=False),
+              help="Or a run or evaluation folder: its logged episode (RUN/eval/episode.mcap) flown again from the "
+                   "logged commands, in the run's config.toml, e.g. a trained policy's evaluation.")
 @config_options
 @click.option("--gamma", "gammas", default="0.9", show_default=True, metavar="G[,G...]",
               help="Discount factors to value the latch's gain with (the paper's train.gamma is 0.9).")
@@ -26,8 +29,8 @@ def _numbers(text: str, what: str, cast: type) -> list:
                    "the flown episode are left out).")
 @click.option("--out", "out_file", default=None, type=click.Path(dir_okay=False),
               help="Also write the tables to this Markdown file (atomically).")
-def command(plan_path: str, config_path: str | None, overrides: tuple[str, ...], gammas: str, at: str,
-            out_file: str | None) -> None:
+def command(plan_path: str | None, episode_dir: str | None, config_path: str | None, overrides: tuple[str, ...],
+            gammas: str, at: str, out_file: str | None) -> None:
     """Fly a plan with the fairness latch and with it disabled; print what the latch adds.
 
     The latch (eqn:4.17) changes only the fairness factors and the schedule, so both
@@ -41,19 +44,25 @@ def command(plan_path: str, config_path: str | None, overrides: tuple[str, ...],
       uavsec latch --plan figures/paper5/data/optimised/plan.csv \\
                    --config figures/paper5/data/optimised/config.toml --gamma 0.9,0.99
       uavsec latch --plan examples/tour_plan.csv --at 1,25,50,75
+      uavsec latch --episode figures/paper5/data/sctpd-s3 --at 40,50,57,60   # a learned policy's evaluation
     """
     from uavsec.atomic import write_text_atomic
     from uavsec.model.scenario import build_scenario
     from uavsec.stages.latch import latch_table, latch_value
-    from uavsec.stages.plan_csv import read_plan
 
+    if (plan_path is None) == (episode_dir is None):
+        raise click.UsageError("give either --plan PLAN.csv or --episode RUN")
+    if episode_dir is not None and (config_path or overrides):
+        raise click.UsageError("--config and --set are for --plan: a logged episode flies in its run's config.toml")
     gamma_list = _numbers(gammas, "--gamma", float)
     if not gamma_list or not all(0 <= g <= 1 for g in gamma_list):
         raise click.BadParameter(f"each must be in [0, 1], got {gammas!r}", param_hint="--gamma")
     slots = _numbers(at, "--at", int)
-    cfg = resolve_config(config_path, overrides)
-    plan = read_plan(plan_path, cfg)
+    cfg, plan, logged_fst = _load_plan(plan_path, episode_dir, config_path, overrides)
     value = latch_value(cfg, build_scenario(cfg), plan)
+    replayed = float(value.fst_with.sum())
+    if logged_fst is not None and abs(replayed - logged_fst) > 1e-6 * max(1.0, abs(logged_fst)):
+        click.echo(f"note: the replay's FST {replayed:.1f} Mbit differs from the logged {logged_fst:.1f}", err=True)
     slots = sorted(set(slots) | {s for s in value.latched_from.values() if s is not None})
     if not cfg.fair_scheduling:
         click.echo(f"note: {cfg.scheme} is rewarded on the total secrecy throughput: the latch changes its FST, "
@@ -64,3 +73,20 @@ def command(plan_path: str, config_path: str | None, overrides: tuple[str, ...],
     click.echo(table, nl=False)
     if out_file:
         echo_path("table", out_file)
+
+
+def _load_plan(plan_path: str | None, episode_dir: str | None, config_path: str | None,
+               overrides: tuple[str, ...]) -> tuple:
+    """(config, plan, the logged episode's FST or None) of --plan or --episode."""
+    from uavsec.atomic import read_json
+    from uavsec.runfiles.runs import resolve_episode
+    from uavsec.stages.latch import episode_plan
+    from uavsec.stages.plan_csv import read_plan
+
+    if plan_path is not None:
+        cfg = resolve_config(config_path, overrides)
+        return cfg, read_plan(plan_path, cfg), None
+    mcap, cfg = resolve_episode(episode_dir)
+    summary = mcap.parent / "summary.json"
+    logged = float(read_json(summary)["fst_mbit"]) if summary.is_file() else None
+    return cfg, episode_plan(mcap, cfg), logged

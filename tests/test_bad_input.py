@@ -183,6 +183,9 @@ CASES: dict[str, Case] = {
     "cli_eval_neither": Case(["eval", "--out", "{T}/o"], ["--plan", "--bench"]),
     "cli_latch_bad_gamma": Case(["latch", "--plan", "{PLAN}", "--gamma", "0.9,1.5"], ["--gamma", "[0, 1]", "1.5"]),
     "cli_latch_bad_slots": Case(["latch", "--plan", "{PLAN}", "--at", "1,x"], ["--at", "'1,x'", "numbers"]),
+    "cli_latch_neither": Case(["latch", "--at", "1"], ["--plan", "--episode"]),
+    "cli_latch_episode_with_set": Case(["latch", "--episode", "{RUN}", "--set", "scenario.k_f=0.9"],
+                                       ["--set", "--plan", "config.toml"]),
     "cli_episodes_zero": Case(["train", "--episodes", "0", "--out", "{T}/r", *TINY_SET], ["train.episodes", ">= 1"]),
     "cli_threads_negative": Case(["train", "--threads", "-2", "--out", "{T}/r"], ["train.threads", ">= 0"]),
     # --- TOML configs and --set
@@ -340,6 +343,7 @@ CASES: dict[str, Case] = {
                                   _then(_copy_run(), _cut_last_row)),
     "run_metrics_infinite": Case(["claims", "--run", "sctpd={T}/run"], ["metrics.csv", "row 2", "fst_mbit", "finite number"],
                                  _then(_copy_run(), lambda r: _metrics_cell(r, "fst_mbit", "inf"))),
+    "run_latch_no_episode_log": Case(["latch", "--episode", "{T}/run"], ["run", "no eval/episode.mcap"], _copy_run()),
     "run_critic_fit_no_checkpoint": Case(["claims", "--run", "sctpd={T}/run", "--critic-fit"],
                                          ["--critic-fit", "checkpoint.pt"],
                                          _then(_copy_run(), lambda r: (r / "checkpoint.pt").unlink())),

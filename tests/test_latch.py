@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from uavsec.config import load_config
 from uavsec.env.core import SecureUavEnv
@@ -92,3 +93,23 @@ def test_cli_adds_the_latch_slot_in_order(monkeypatch, capsys, tmp_path):
                                                                             for a in ("--set", s)]], monkeypatch, capsys)
     assert code == 0, err
     assert "| worth at slot 1 | worth at slot 2 | worth at slot 3 |" in out
+
+
+def test_a_logged_evaluation_flies_again_to_its_numbers(tmp_path, monkeypatch, capsys):
+    """--episode replays a trained run's evaluation from the logged commands: the FST with the latch is the
+    logged one, so the gain is the latch's along exactly the episode that was evaluated."""
+    from uavsec.runfiles.runs import resolve_episode
+    from uavsec.stages.bench import evaluate_run
+    from uavsec.stages.latch import episode_plan
+    from uavsec.stages.train import train
+
+    tiny = ["scenario.e_max=2000.0", "train.batch_size=32", "train.buffer_size=600", "train.learning_starts=32",
+            "train.hidden=[32, 32]", "train.threads=1", "train.episodes=2"]
+    run = train(load_config(None, tiny), tmp_path / "sctpd", progress=False)
+    summary = evaluate_run(run, scheme="sctpd", force=True)
+    mcap, cfg = resolve_episode(run)
+    value = latch_value(cfg, build_scenario(cfg), episode_plan(mcap, cfg))
+    assert value.fst_with.sum() == pytest.approx(summary["fst_mbit"], rel=1e-9)
+    assert value.fst_with.shape == (summary["slots"], 2)
+    code, out, err = run_cli(["latch", "--episode", str(run)], monkeypatch, capsys)
+    assert code == 0 and "note" not in err and out.startswith("| D | FST with the latch")

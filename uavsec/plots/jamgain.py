@@ -23,8 +23,9 @@ import pandas as pd
 
 from ..atomic import write_text_atomic
 from ..model.channel import ChannelParams, a2a_gain, a2g_gain, interference_limited_rate
-from ..config import Config, load_config
+from ..config import Config
 from ..errors import InputFileError
+from ..runfiles.runs import resolve_episode
 from .style import COLUMN_IN, EVE_COLOR, FORMATS, JAMMER_COLOR, Drawn, agent_color, finish, new_figure, \
     panel_title, style
 
@@ -114,20 +115,6 @@ def slot_gain(st: SlotState, cfg: Config, pts: np.ndarray) -> SlotGain:
 
 
 # ---------------------------------------------------------------- reading an episode
-
-def resolve_episode(path: str | Path) -> tuple[Path, Config]:
-    """(episode.mcap, config) of a run folder (RUN/eval/episode.mcap + RUN/config.toml) or an
-    evaluation folder with its own config.toml (as ``uavsec optimise`` writes)."""
-    path = Path(path)
-    for mcap in (path / "eval" / "episode.mcap", path / "episode.mcap"):
-        if mcap.is_file():
-            for cfg_path in (path / "config.toml", mcap.parent / "config.toml", path.parent / "config.toml"):
-                if cfg_path.is_file():
-                    return mcap, load_config(cfg_path)
-            raise InputFileError(f"{path}: has {mcap.name} but no config.toml beside it or in its run folder")
-    raise InputFileError(f"{path}: no eval/episode.mcap or episode.mcap here "
-                         "(evaluate it first with `uavsec eval --bench SCHEME --run RUN` or `uavsec optimise`)")
-
 
 def slot_states(uav: pd.DataFrame, user: pd.DataFrame) -> dict[int, SlotState]:
     """Per logged slot (from 1) the :class:`SlotState` of the episode tables of :mod:`uavsec.runfiles.export`."""

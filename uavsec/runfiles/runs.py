@@ -533,3 +533,17 @@ def sweep_frame(trials: Sequence[Trial]) -> pd.DataFrame:
             vals, source = final_metrics(run.metrics), "train"
         rows.append({"name": t.name, "scheme": t.scheme, "seed": t.seed, **t.grid, **vals, "source": source})
     return pd.DataFrame(rows)
+
+
+def resolve_episode(path: str | Path) -> tuple[Path, Config]:
+    """(episode.mcap, config) of a run folder (RUN/eval/episode.mcap + RUN/config.toml) or an
+    evaluation folder with its own config.toml (as ``uavsec optimise`` writes)."""
+    path = Path(path)
+    for mcap in (path / "eval" / "episode.mcap", path / "episode.mcap"):
+        if mcap.is_file():
+            for cfg_path in (path / "config.toml", mcap.parent / "config.toml", path.parent / "config.toml"):
+                if cfg_path.is_file():
+                    return mcap, load_config(cfg_path)
+            raise InputFileError(f"{path}: has {mcap.name} but no config.toml beside it or in its run folder")
+    raise InputFileError(f"{path}: no eval/episode.mcap or episode.mcap here "
+                         "(evaluate it first with `uavsec eval --bench SCHEME --run RUN` or `uavsec optimise`)")

@@ -19,15 +19,18 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import pandas as pd
 
 from ..config import Config
 from ..env.core import SecureUavEnv, SlotRecord
+from ..errors import InputFileError
 from ..model.scenario import Scenario
 from .metrics import fst_per_slot_by_d, latched_from_slot, run_episode
-from .plan_csv import Plan, plan_policy
+from .plan_csv import Plan, plan_agents, plan_policy
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,23 @@ class LatchValue:
     def gain(self) -> np.ndarray:
         """(N, M) what the latch adds to each D's FST in each slot (Mbit)."""
         return self.fst_with - self.fst_without
+
+
+def episode_plan(mcap: Path, cfg: Config) -> Plan:
+    """The commands an episode log recorded (speed, heading, power of every UAV in every slot from 1), as a
+    plan that flies the logged episode again: what `uavsec latch --episode` replays."""
+    from ..runfiles.export import episode_tables
+
+    uav = episode_tables(mcap)["uav_slots"]
+    agents, _ = plan_agents(cfg)
+    uav = uav[(uav["slot"] >= 1) & uav["uav"].isin(agents)]
+    slots = int(uav["slot"].max()) if len(uav) else 0
+    table = uav.set_index(["slot", "uav"])[["speed", "heading", "power_w"]]
+    full = pd.MultiIndex.from_product([range(1, slots + 1), agents], names=["slot", "uav"])
+    if not slots or not full.isin(table.index).all():
+        raise InputFileError(f"{mcap}: the log lacks slots of {', '.join(agents)} (an episode of another scheme?)")
+    commands = table.reindex(full).to_numpy(float).reshape(slots, len(agents), 3)
+    return Plan(agents, np.nan_to_num(commands), str(mcap))   # a finished UAV logs no power: 0 W
 
 
 def without_latch(cfg: Config) -> Config:
