@@ -29,8 +29,11 @@ def _numbers(text: str, what: str, cast: type) -> list:
                    "the flown episode are left out).")
 @click.option("--out", "out_file", default=None, type=click.Path(dir_okay=False),
               help="Also write the tables to this Markdown file (atomically).")
+@click.option("--figure", "figure_base", default=None, metavar="BASE",
+              help="Also draw the per-slot gain and its discounted worth to BASE.<format> (e.g. runs/latch).")
+@click.option("--format", "formats", default="png,pdf", show_default=True, help="Figure formats (png, pdf, svg).")
 def command(plan_path: str | None, episode_dir: str | None, config_path: str | None, overrides: tuple[str, ...],
-            gammas: str, at: str, out_file: str | None) -> None:
+            gammas: str, at: str, out_file: str | None, figure_base: str | None, formats: str) -> None:
     """Fly a plan with the fairness latch and with it disabled; print what the latch adds.
 
     The latch (eqn:4.17) changes only the fairness factors and the schedule, so both
@@ -54,6 +57,9 @@ def command(plan_path: str | None, episode_dir: str | None, config_path: str | N
         raise click.UsageError("give either --plan PLAN.csv or --episode RUN")
     if episode_dir is not None and (config_path or overrides):
         raise click.UsageError("--config and --set are for --plan: a logged episode flies in its run's config.toml")
+    from uavsec.plots.style import parse_formats
+
+    fig_formats = parse_formats(formats)   # checked before any work
     gamma_list = _numbers(gammas, "--gamma", float)
     if not gamma_list or not all(0 <= g <= 1 for g in gamma_list):
         raise click.BadParameter(f"each must be in [0, 1], got {gammas!r}", param_hint="--gamma")
@@ -73,6 +79,14 @@ def command(plan_path: str | None, episode_dir: str | None, config_path: str | N
     click.echo(table, nl=False)
     if out_file:
         echo_path("table", out_file)
+    if figure_base:
+        from uavsec.plots.latch import latch_figure
+        from uavsec.stages.latch import discounted
+
+        worth = {g: discounted(value.gain, g) for g in gamma_list}
+        for path in latch_figure(value.gain, worth, value.ds, value.latched_from, figure_base,
+                                 formats=fig_formats).paths:
+            echo_path("figure", path)
 
 
 def _load_plan(plan_path: str | None, episode_dir: str | None, config_path: str | None,

@@ -113,3 +113,17 @@ def test_a_logged_evaluation_flies_again_to_its_numbers(tmp_path, monkeypatch, c
     assert value.fst_with.shape == (summary["slots"], 2)
     code, out, err = run_cli(["latch", "--episode", str(run)], monkeypatch, capsys)
     assert code == 0 and "note" not in err and out.startswith("| D | FST with the latch")
+
+
+def test_figure(tmp_path):
+    """One gain line per D, one worth line per D and gamma, a vertical at each latch slot (both panels)."""
+    from uavsec.plots.latch import latch_figure
+
+    cfg = load_config(None, ONE_D_OVER_ITS_USER)
+    value = latch_value(cfg, build_scenario(cfg), hover_plan(cfg))
+    worth = {g: discounted(value.gain, g) for g in (0.9, 0.99)}
+    drawn = latch_figure(value.gain, worth, value.ds, value.latched_from, tmp_path / "latch", formats=("png",))
+    gain_ax, worth_ax = drawn.figure.axes
+    assert len(gain_ax.lines) == 1 + 1 and len(worth_ax.lines) == 2 + 1
+    np.testing.assert_allclose(worth_ax.lines[1].get_ydata(), worth[0.99][:, 0])
+    assert gain_ax.lines[-1].get_xdata()[0] == 2 and [p.name for p in drawn.paths] == ["latch.png"]
