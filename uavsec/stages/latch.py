@@ -29,6 +29,7 @@ from ..config import Config
 from ..env.core import SecureUavEnv, SlotRecord
 from ..errors import InputFileError
 from ..model.scenario import Scenario
+from ..runfiles.export import episode_tables
 from .metrics import fst_per_slot_by_d, latched_from_slot, run_episode
 from .plan_csv import Plan, plan_agents, plan_policy
 
@@ -51,8 +52,6 @@ class LatchValue:
 def episode_plan(mcap: Path, cfg: Config) -> Plan:
     """The commands an episode log recorded (speed, heading, power of every UAV in every slot from 1), as a
     plan that flies the logged episode again: what `uavsec latch --episode` replays."""
-    from ..runfiles.export import episode_tables
-
     uav = episode_tables(mcap)["uav_slots"]
     agents, _ = plan_agents(cfg)
     uav = uav[(uav["slot"] >= 1) & uav["uav"].isin(agents)]
