@@ -51,14 +51,13 @@ def command(plan_path: str | None, episode_dir: str | None, config_path: str | N
     """
     from uavsec.atomic import write_text_atomic
     from uavsec.model.scenario import build_scenario
-    from uavsec.stages.latch import latch_table, latch_value
+    from uavsec.plots.style import parse_formats
+    from uavsec.stages.latch import discounted_by_gamma, latch_table, latch_value
 
     if (plan_path is None) == (episode_dir is None):
         raise click.UsageError("give either --plan PLAN.csv or --episode RUN")
     if episode_dir is not None and (config_path or overrides):
         raise click.UsageError("--config and --set are for --plan: a logged episode flies in its run's config.toml")
-    from uavsec.plots.style import parse_formats
-
     fig_formats = parse_formats(formats)   # checked before any work
     gamma_list = _numbers(gammas, "--gamma", float)
     if not gamma_list or not all(0 <= g <= 1 for g in gamma_list):
@@ -73,7 +72,8 @@ def command(plan_path: str | None, episode_dir: str | None, config_path: str | N
     if not cfg.fair_scheduling:
         click.echo(f"note: {cfg.scheme} is rewarded on the total secrecy throughput: the latch changes its FST, "
                    "not its reward", err=True)
-    table = latch_table(value, gamma_list, slots)
+    worth = discounted_by_gamma(value, gamma_list)
+    table = latch_table(value, worth, slots)
     if out_file:
         write_text_atomic(out_file, table)
     click.echo(table, nl=False)
@@ -81,9 +81,7 @@ def command(plan_path: str | None, episode_dir: str | None, config_path: str | N
         echo_path("table", out_file)
     if figure_base:
         from uavsec.plots.latch import latch_figure
-        from uavsec.stages.latch import discounted
 
-        worth = {g: discounted(value.gain, g) for g in gamma_list}
         for path in latch_figure(value.gain, worth, value.ds, value.latched_from, figure_base,
                                  formats=fig_formats).paths:
             echo_path("figure", path)

@@ -9,7 +9,7 @@ import pytest
 from uavsec.config import load_config
 from uavsec.env.core import SecureUavEnv
 from uavsec.model.scenario import build_scenario
-from uavsec.stages.latch import discounted, latch_table, latch_value, without_latch
+from uavsec.stages.latch import discounted, discounted_by_gamma, latch_table, latch_value, without_latch
 from uavsec.stages.metrics import run_episode
 from uavsec.stages.plan_csv import Plan, plan_agents, plan_policy
 
@@ -78,7 +78,8 @@ def test_table_and_cli(monkeypatch, capsys, tmp_path):
 
 def test_table_leaves_out_slots_past_the_episode():
     cfg = load_config(None, ONE_D_OVER_ITS_USER)
-    text = latch_table(latch_value(cfg, build_scenario(cfg), hover_plan(cfg)), [0.9], [1, 3, 10 ** 6])
+    value = latch_value(cfg, build_scenario(cfg), hover_plan(cfg))
+    text = latch_table(value, discounted_by_gamma(value, [0.9]), [1, 3, 10 ** 6])
     assert "worth at slot 3 |" in text and str(10 ** 6) not in text
 
 

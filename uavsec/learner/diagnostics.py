@@ -1,8 +1,8 @@
 """How well the critics fit their TD targets over a replay buffer (paper claim 7: "the critic loss goes to ~0").
 
 The critic loss of ``metrics.csv`` is an absolute number, so "near 0" needs a scale. Here every stored
-transition's squared TD error (the loss of :meth:`MADDPG.critic_step`, alg:algorithm1) is set against the
-variance of the targets it is fitted to, and split into the agent's last step (``done``: no bootstrap; the
+transition's squared TD error (:meth:`MADDPG.td_errors`, what ``critic_step`` minimises, alg:algorithm1) is
+set against the variance of the targets it is fitted to, and split into the agent's last step (``done``: no bootstrap; the
 +-kappa_ar arrival term of eqn:4.31) and all others. Undefined ratios (no such transitions, targets that
 do not vary, rewards that are all 0) are NaN.
 """
@@ -44,9 +44,7 @@ def critic_fit(agent: MADDPG, batch: Batch) -> list[CriticFit]:
     """Per agent (env order), the squared TD errors of ``batch`` and what they are relative to."""
     if batch.rew.shape[0] == 0:   # the networks cannot run on no rows
         return [CriticFit(0, *[math.nan] * 5) for _ in range(batch.rew.shape[1])]
-    y = agent.td_target(batch)                                            # (A, B)
-    with agent._autocast():
-        err2 = (agent.critic(batch.obs, batch.act).to(y.dtype) - y).square()
+    err2, y = agent.td_errors(batch)                                      # (A, B) each
     active, done = batch.active.t() > 0, batch.done.t() > 0
     out = []
     for i in range(y.shape[0]):

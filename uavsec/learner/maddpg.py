@@ -193,12 +193,18 @@ class MADDPG:
             q_next = self.target_critic(batch.next_obs, next_act.transpose(0, 1)).to(batch.rew.dtype)
         return batch.rew.t() + self.cfg.gamma * (1.0 - batch.done.t()) * q_next
 
-    def critic_step(self, batch: Batch) -> Tensor:
-        """Adam step of every critic on its weighted TD error (alg:algorithm1); returns the loss (A,)."""
-        y, w = self.td_target(batch), self._weights(batch)
+    def td_errors(self, batch: Batch) -> tuple[Tensor, Tensor]:
+        """``((Q_i(s, a) - y_i)^2, y_i)``, both (A, B): what :meth:`critic_step` minimises, and its targets
+        (also the critic-fit diagnostic's input, :mod:`uavsec.learner.diagnostics`)."""
+        y = self.td_target(batch)
         with self._autocast():
             q = self.critic(batch.obs, batch.act).to(y.dtype)
-        loss = ((q - y).square() * w).sum(1)
+        return (q - y).square(), y
+
+    def critic_step(self, batch: Batch) -> Tensor:
+        """Adam step of every critic on its weighted TD error (alg:algorithm1); returns the loss (A,)."""
+        err2, _ = self.td_errors(batch)
+        loss = (err2 * self._weights(batch)).sum(1)
         self._step(self.critic_opt, self.critic_params, loss.sum())
         return loss.detach()
 

@@ -15,6 +15,7 @@ import pandas as pd
 
 from ..atomic import read_json, write_text_atomic
 from ..errors import InputFileError
+from ..markdown import table_head, table_row
 from ..runfiles.runs import REFERENCES
 from .style import (FORMATS, PAGE_IN, Drawn, finish, new_figure, order_schemes, panel_title, scheme_color,
                     scheme_label, style)
@@ -94,7 +95,7 @@ def bench_markdown(table: pd.DataFrame) -> str:
     """The table in Markdown: 'mean ± CI' cells when several seeds; the UAVs home and the clusters latched
     as 'k of N' over the seeds."""
     heads = ["Scheme", "Seeds"] + [label for _, label, _ in BENCH_METRICS + EXTRA] + ["Clusters latched"]
-    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    lines = table_head(heads)
     for _, r in table.iterrows():
         cells = [_label(r["scheme"]), str(int(r["n"]))]
         for key, _, fmt in BENCH_METRICS + EXTRA:
@@ -107,7 +108,7 @@ def bench_markdown(table: pd.DataFrame) -> str:
             cells.append(cell)
         latched = np.isfinite(r["clusters"]) and r["clusters"] > 0
         cells.append(f"{int(r['clusters_latched'])} of {int(r['clusters'])}" if latched else "-")
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(table_row(cells))
     if (table["learned"] == 0).any():
         lines.append("\n\\* not learned: a reference plan (scripted tour, or `uavsec optimise` with full model knowledge).")
     return "\n".join(lines) + "\n"

@@ -21,6 +21,7 @@ from ..atomic import read_json, write_text_atomic
 from ..config import SCHEMES
 from ..env.core import SecureUavEnv
 from ..errors import InputFileError
+from ..markdown import table_head, table_row
 from .evaluate import evaluate_policy
 from .metrics import Controller
 from ..runfiles.runs import (REFERENCES, SWEEP_FILE, RunFiles, default_run_dir, eval_is_current,  # noqa: F401
@@ -124,8 +125,7 @@ def bench_tables(rows: list[dict]) -> tuple[str, str]:
     def fmt(v: object) -> str:
         return f"{v:.3f}" if isinstance(v, float) else ("-" if v == "" else str(v))
 
-    md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    md += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
+    md = table_head(columns) + [table_row(fmt(r.get(c, "")) for c in columns) for r in rows]
     return buf.getvalue(), "\n".join(md) + "\n"
 
 

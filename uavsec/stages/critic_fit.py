@@ -8,6 +8,7 @@ from typing import Mapping
 
 from ..env.core import SecureUavEnv
 from ..learner.diagnostics import CriticFit, critic_fit
+from ..markdown import table_head, table_row
 from ..runfiles.runs import RunFiles, load_run_config, load_run_scenario
 from .train import load_checkpoint, load_learner_state, make_learner
 
@@ -31,10 +32,10 @@ def critic_fit_table(fits: Mapping[str, tuple[int, Mapping[str, CriticFit]]]) ->
     """Markdown, one row per run and agent: the critic loss over the buffer and what it is relative to."""
     heads = ["run", "episode", "agent", "transitions", "critic loss (mean sq. TD error)", "from last steps",
              "var of the targets", "unexplained", "RMS TD error / mean reward"]
-    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    lines = table_head(heads)
     for run, (episode, per_agent) in fits.items():
         for a, f in per_agent.items():
             cells = [_cell(f.mean_sq_td_error, ".4f"), _cell(f.terminal_share, ".1%"), _cell(f.target_var, ".1f"),
                      _cell(f.unexplained, ".2%"), _cell(f.rms_per_reward, ".2f")]
-            lines.append(f"| {run} | {episode} | {a} | {f.transitions} | " + " | ".join(cells) + " |")
+            lines.append(table_row([run, episode, a, f.transitions, *cells]))
     return "\n".join(lines) + "\n"

@@ -20,18 +20,18 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
-import pandas as pd
 
 from ..config import Config
 from ..env.core import SecureUavEnv, SlotRecord
 from ..errors import InputFileError
+from ..markdown import table_head, table_row
 from ..model.scenario import Scenario
 from ..runfiles.export import episode_tables
 from .metrics import fst_per_slot_by_d, latched_from_slot, run_episode
-from .plan_csv import Plan, plan_agents, plan_policy
+from .plan_csv import Plan, commands_table, plan_agents, plan_policy
 
 
 @dataclass(frozen=True)
@@ -55,13 +55,11 @@ def episode_plan(mcap: Path, cfg: Config) -> Plan:
     uav = episode_tables(mcap)["uav_slots"]
     agents, _ = plan_agents(cfg)
     uav = uav[(uav["slot"] >= 1) & uav["uav"].isin(agents)]
-    slots = int(uav["slot"].max()) if len(uav) else 0
-    table = uav.set_index(["slot", "uav"])[["speed", "heading", "power_w"]]
-    full = pd.MultiIndex.from_product([range(1, slots + 1), agents], names=["slot", "uav"])
-    if not slots or not full.isin(table.index).all():
-        raise InputFileError(f"{mcap}: the log lacks slots of {', '.join(agents)} (an episode of another scheme?)")
-    commands = table.reindex(full).to_numpy(float).reshape(slots, len(agents), 3)
-    return Plan(agents, np.nan_to_num(commands), str(mcap))   # a finished UAV logs no power: 0 W
+    if uav.empty:
+        raise InputFileError(f"{mcap}: the log has no slot of {', '.join(agents)} (an episode of another scheme?)")
+    index = uav["uav"].map({a: i for i, a in enumerate(agents)})
+    values = np.column_stack([uav["slot"], index, uav[["speed", "heading", "power_w"]].fillna(0.0)])
+    return Plan(agents, commands_table(mcap, values.tolist(), agents), str(mcap))   # a finished UAV logs no power
 
 
 def without_latch(cfg: Config) -> Config:
@@ -97,20 +95,22 @@ def discounted(gain: np.ndarray, gamma: float) -> np.ndarray:
     return value
 
 
-def latch_table(value: LatchValue, gammas: Sequence[float], at: Sequence[int]) -> str:
-    """Markdown: each D's FST with and without the latch, the slot it set, and per gamma the latch's gain
-    discounted to each slot of ``at`` (slots past the episode are left out)."""
+def discounted_by_gamma(value: LatchValue, gammas: Sequence[float]) -> dict[float, np.ndarray]:
+    """``{gamma: discounted(value.gain, gamma)}``: what the table and the figure both show."""
+    return {g: discounted(value.gain, g) for g in gammas}
+
+
+def latch_table(value: LatchValue, worth: Mapping[float, np.ndarray], at: Sequence[int]) -> str:
+    """Markdown: each D's FST with and without the latch, the slot it set, and per gamma of ``worth``
+    (:func:`discounted_by_gamma`) the latch's gain discounted to each slot of ``at`` (slots past the episode
+    are left out)."""
     slots = [s for s in at if 1 <= s <= value.gain.shape[0]]
-    heads = ["D", "FST with the latch (Mbit)", "latch disabled", "gain", "latched from slot"]
-    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    lines = table_head(["D", "FST with the latch (Mbit)", "latch disabled", "gain", "latched from slot"])
     for m, d in enumerate(value.ds):
         slot = value.latched_from[d]
-        lines.append(f"| {d} | {value.fst_with[:, m].sum():.1f} | {value.fst_without[:, m].sum():.1f} | "
-                     f"{value.gain[:, m].sum():+.1f} | {'never' if slot is None else slot} |")
-    heads = ["gamma", "D"] + [f"worth at slot {s}" for s in slots]
-    lines += ["", "| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
-    for gamma in gammas:
-        worth = discounted(value.gain, gamma)
-        lines += [f"| {gamma:g} | {d} | " + " | ".join(f"{worth[s - 1, m]:+.1f}" for s in slots) + " |"
-                  for m, d in enumerate(value.ds)]
+        lines.append(table_row([d, f"{value.fst_with[:, m].sum():.1f}", f"{value.fst_without[:, m].sum():.1f}",
+                                f"{value.gain[:, m].sum():+.1f}", "never" if slot is None else slot]))
+    lines += ["", *table_head(["gamma", "D"] + [f"worth at slot {s}" for s in slots])]
+    for gamma, w in worth.items():
+        lines += [table_row([f"{gamma:g}", d, *(f"{w[s - 1, m]:+.1f}" for s in slots)]) for m, d in enumerate(value.ds)]
     return "\n".join(lines) + "\n"

@@ -123,7 +123,7 @@ def read_plan(path: str | Path, cfg: Config) -> Plan:
                                  f"(first given at line {first_line[slot, i]}); give one row per slot and UAV")
         first_line[slot, i] = line
         values.append((slot, i, *nums))
-    return Plan(agents=agents, commands=_commands_table(path, values, agents), source=str(path))
+    return Plan(agents=agents, commands=commands_table(path, values, agents), source=str(path))
 
 
 class _RowRules:
@@ -176,8 +176,9 @@ def _number(text: str, where: str, column: str, low: float, high: float, accepte
     return value
 
 
-def _commands_table(path: Path, values: list[tuple[int, int, float, float, float]], agents: list[str]) -> np.ndarray:
-    """``commands[n, i]`` from the parsed rows; every slot 1..N needs one row per UAV."""
+def commands_table(path: Path, values: list[tuple[int, int, float, float, float]], agents: list[str]) -> np.ndarray:
+    """``commands[n, i]`` from rows (slot, index of the UAV in ``agents``, speed, heading, power); every slot
+    1..N needs one row per UAV, else one line naming ``path`` and the first gap."""
     arr = np.array(values, dtype=float)
     slots, who = arr[:, 0].astype(int), arr[:, 1].astype(int)
     n = int(slots.max())
