@@ -263,6 +263,20 @@ def test_inactive_transitions_do_not_count():
         torch.testing.assert_close(p1.grad, p2.grad)
 
 
+def test_deepcopy_is_an_independent_learner_in_the_same_state():
+    m1 = MADDPG(A, D, train=small_cfg(), seed=0)
+    m1.update(random_batch(seed=1))
+    m2 = copy.deepcopy(m1)
+    bt = random_batch(seed=2)
+    m1.update(bt)
+    m2.update(bt)
+    for p1, p2 in zip(m1._online + m1._target, m2._online + m2._target):
+        assert torch.equal(p1, p2) and p1.data_ptr() != p2.data_ptr()
+    m2.update(random_batch(seed=3))   # the copy's optimizers step the copy's networks, not the original's
+    assert not torch.equal(m1.actor_params[0], m2.actor_params[0])
+    assert not torch.equal(m1.critic_params[0], m2.critic_params[0])
+
+
 def test_losses_popped_per_agent():
     m = MADDPG(A, D, train=small_cfg(), seed=0)
     assert np.all(np.isnan(m.pop_losses()["actor_loss"]))

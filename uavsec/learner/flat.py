@@ -12,20 +12,17 @@ is one operation on that tensor instead of one per parameter:
 
 The parameters stay ordinary leaf ``nn.Parameter`` s of their modules (same names,
 shapes and ``state_dict``); only their storage is shared. Their ``.grad`` s are
-views of :attr:`FlatParameters.grad`, which autograd accumulates into in place,
-so the gradients must be zeroed with :meth:`zero_grad` (never set to ``None``).
+views of :attr:`FlatParameters.grad`; the learner computes the gradients with
+``torch.autograd.grad`` and writes them in with one ``cat``
+(:meth:`FlatParameters.set_grad_`), which replaces zeroing the gradient and one
+in-place accumulation per parameter.
 """
 from __future__ import annotations
 
-import warnings
+from typing import Sequence
 
 import torch
 from torch import Tensor, nn
-
-
-# autograd warns once that a grad view of a (A, 1, n) bias is not "dense" (its agent stride is P); it then
-# accumulates in place into that view, which is what the flat gradient needs
-warnings.filterwarnings("ignore", message="grad and param do not obey the gradient layout contract")
 
 
 class FlatParameters:
@@ -33,6 +30,7 @@ class FlatParameters:
 
     def __init__(self, module: nn.Module, num_agents: int, with_grad: bool = True) -> None:
         self.params = list(module.parameters())
+        self.num_agents = num_agents
         sizes = [p[0].numel() for p in self.params]
         if any(p.shape[0] != num_agents for p in self.params):
             raise ValueError(f"every parameter needs a leading agent dimension of {num_agents}")
@@ -47,8 +45,9 @@ class FlatParameters:
                 p.grad = self.grad[:, offset: offset + n].view(p.shape)
             offset += n
 
-    def zero_grad(self) -> None:
-        self.grad.zero_()
+    def set_grad_(self, grads: Sequence[Tensor]) -> None:
+        """Write every parameter's gradient (``grads``, in the order of :attr:`params`) into :attr:`grad`."""
+        torch.cat([g.reshape(self.num_agents, -1) for g in grads], dim=1, out=self.grad)
 
     def clip_per_agent_(self, max_norm: float) -> None:
         """Scale agent a's gradient (row a) to norm <= ``max_norm``, as ``clip_grad_norm_`` on its own network

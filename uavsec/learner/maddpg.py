@@ -17,7 +17,7 @@ Per agent i (standard MADDPG, one shared minibatch for all agents, docs/model.md
   agents' actions taken from the buffer, plus ``actor_preact_penalty`` times
   the weighted mean square of mu_i's pre-tanh output (openai/maddpg's 1e-3
   term: it keeps the tanh out of saturation, where its gradient is exactly 0).
-  Only the actors' gradients are computed (``backward(inputs=...)``);
+  Only the actors' gradients are computed (``torch.autograd.grad``);
 * every agent's gradient is clipped to norm ``grad_clip`` on its own (critics
   and actors), then one Adam step per role;
 * targets: theta' <- (1 - tau) theta' + tau theta.
@@ -32,6 +32,7 @@ machine see ``benchmarks/README.md`` for the measured best setting.
 """
 from __future__ import annotations
 
+import copy
 import pickle
 from pathlib import Path
 from typing import Any
@@ -158,6 +159,16 @@ class MADDPG:
         self.actor_opt = _adam([self.actor_flat.data], t.lr_actor)
         self.critic_opt = _adam([self.critic_flat.data], t.lr_critic)
 
+    def __deepcopy__(self, memo: dict) -> MADDPG:
+        """An independent learner in the same state. (A field-by-field copy would not do: ``nn.Parameter``'s
+        deepcopy clones each parameter on its own, so the copy's networks would no longer be views of the
+        flat tensors its optimizers step on.)"""
+        clone = MADDPG(self.num_agents, self.obs_dim, self.act_dim, self.num_scalars, self.cfg, device=self.device)
+        clone.to(self.actor_flat.data.dtype)
+        clone.load_state_dict(copy.deepcopy(self.state_dict(), memo))
+        clone.noise_sigma = self.noise_sigma
+        return clone
+
     def to(self, dtype: torch.dtype) -> MADDPG:
         """Every network in ``dtype`` (e.g. float64 for the tests' exact comparisons), before any update."""
         if self.actor_opt.state or self.critic_opt.state:
@@ -276,8 +287,7 @@ class MADDPG:
         Agent i's parameters appear only in agent i's loss term, so the sum of
         the per-agent losses gives every agent its own gradient.
         """
-        flat.zero_grad()
-        loss.backward(inputs=flat.params)
+        flat.set_grad_(torch.autograd.grad(loss, flat.params))
         if self.cfg.grad_clip > 0:
             flat.clip_per_agent_(self.cfg.grad_clip)
         opt.step()

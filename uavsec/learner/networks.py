@@ -58,7 +58,7 @@ class DimensionExpansion(nn.Module):
         middle = (1,) * (obs.dim() - 2)
         w = self.weight.view(self.num_agents, *middle, -1)
         b = self.bias.view(self.num_agents, *middle, -1)
-        expanded = torch.addcmul(b, obs[..., self.source_column], w)
+        expanded = torch.addcmul(b, obs.index_select(-1, self.source_column), w)   # index_select: 3x obs[..., idx]
         raw = obs[..., : self.num_raw].expand(*expanded.shape[:-1], self.num_raw)
         return torch.cat((raw, expanded), dim=-1)
 
@@ -141,8 +141,12 @@ class StackedCritic(StackedNet):
         groups = torch.repeat_interleave(torch.arange(num_scalars), torch.tensor(list(expand_dims)))
         self.register_buffer("scalar_of_column", F.one_hot(groups, num_scalars).to(torch.float32),
                              persistent=False)    # (sum N, S): which scalar feeds each expanded column
-        own = torch.eye(num_agents, dtype=torch.bool)[:, None, :, None]                       # (A, 1, A, 1)
-        self.register_buffer("own_slot", own, persistent=False)   # critic i, agent i's action slot
+        own_rows = (num_agents * obs_dim + torch.arange(num_agents)[:, None] * act_dim
+                    + torch.arange(act_dim))                                                  # (A, act)
+        self.register_buffer("own_action_rows", own_rows, persistent=False)   # a_i's rows in critic i's layer
+        others = torch.ones(num_agents, num_agents * (obs_dim + act_dim), 1)
+        self.register_buffer("others_rows", others.scatter_(1, own_rows[:, :, None], 0.0),
+                             persistent=False)                                 # (A, K, 1): 0 at a_i's rows
 
     def folded_first_layer(self) -> tuple[Tensor, Tensor]:
         """``(W (A, A*obs_dim + A*act_dim, H), b (A, 1, H))``: the first layer on the raw joint input.
@@ -154,12 +158,13 @@ class StackedCritic(StackedNet):
         """
         A, H, n_raw, e = self.num_agents, self.mlp.weights[0].shape[-1], self.expand.num_raw, self.expand.out_dim
         w, b = self.mlp.weights[0], self.mlp.biases[0]
-        obs_rows = w[:, : A * e].view(A, A, e, H)                                               # (A, j, e, H)
-        expanded = obs_rows[:, :, n_raw:]                                                       # (A, j, sum N, H)
+        # split, not two slices: a split's backward is one cat, a slice's a zero-filled copy of all of w
+        obs_rows, act_rows = w.split((A * e, w.shape[1] - A * e), dim=1)
+        raw, expanded = obs_rows.view(A, A, e, H).split((n_raw, e - n_raw), dim=2)              # (A, j, ., H)
         per_scalar = self.scalar_of_column.t() * self.expand.weight[:, None, :]                 # (A, S, sum N)
-        folded = torch.cat((obs_rows[:, :, :n_raw], per_scalar[:, None] @ expanded), dim=2)     # (A, j, obs_dim, H)
+        folded = torch.cat((raw, per_scalar[:, None] @ expanded), dim=2)                        # (A, j, obs_dim, H)
         bias = b + (self.expand.bias[:, None, None, :] @ expanded).sum(1)                        # (A, 1, H)
-        return torch.cat((folded.view(A, A * self.obs_dim, H), w[:, A * e:]), dim=1), bias
+        return torch.cat((folded.view(A, A * self.obs_dim, H), act_rows), dim=1), bias
 
     @staticmethod
     def joint_input(obs: Tensor, act: Tensor) -> Tensor:
@@ -181,11 +186,8 @@ class StackedCritic(StackedNet):
         action enters through its act_dim rows of critic i's first layer.
         """
         w, b = self.folded_first_layer()
-        A, K = self.num_agents, w.shape[1]
-        with torch.no_grad():
-            others = torch.where(self.own_slot, 0.0, act[None])                                # (A, B, A, act)
-            base = torch.baddbmm(b, self.joint_input(obs, others), w)
-        first_own = K - (A - torch.arange(A, device=w.device)) * self.act_dim                   # row of a_i in W_i
-        rows = first_own[:, None] + torch.arange(self.act_dim, device=w.device)                 # (A, act)
-        w_own = torch.take_along_dim(w, rows[:, :, None], dim=1)                                 # (A, act, H)
+        with torch.no_grad():   # the buffer's joint input, shared by every critic; a_i's rows of W_i set to 0
+            x = self.joint_input(obs, act).expand(self.num_agents, -1, -1)
+            base = torch.baddbmm(b, x, w * self.others_rows)
+        w_own = torch.take_along_dim(w, self.own_action_rows[:, :, None], dim=1)                # (A, act, H)
         return self.mlp.forward_from(torch.baddbmm(base, own_act, w_own)).squeeze(-1)
