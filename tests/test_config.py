@@ -95,3 +95,9 @@ def test_a_bad_value_from_the_config_file_names_the_file(tmp_path):
     assert msg.startswith(f"{path}: scenario.num_users: K=-5")          # the file's value, named with it
     assert "; train.gamma: must be in [0, 1), got 2.0" in msg            # the --set one, which the user just typed
     assert f"{path}: train.gamma" not in msg
+
+
+def test_e0_profile_is_the_paper_profile_with_e0_1000():
+    """Run 6 was started as `--profile paper --set scenario.e_0=1000.0`; the named profile resolves to the same."""
+    assert load_config(None, profile="e0-1000") == load_config(None, ["scenario.e_0=1000.0"], profile="paper")
+    assert load_config(None, profile="e0-1000").scenario.e_0 == 1000.0

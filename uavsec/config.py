@@ -450,6 +450,12 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
                                 "demo_plans": ("tour", "figures/paper5/data/optimised/plan.csv"),
                                 "demo_episodes": 20},
                       "scenario": {"e_0": 2000.0}},
+    # Run 6 (issue 25): the paper profile with E_0 = 1000 J instead of 2000, named for what it changes; every
+    # hyper-parameter the paper states is kept. E_0 (not given by the paper) decides when a D enters return
+    # mode, where FST counts 1 per Mbit instead of 25 (eqn:4.32): with 2000 J the optimised plan, which latches
+    # both clusters, earns less reward than the learned flights that skip a user, with 1000 J more
+    # (docs/model.md sec. 5, docs/reproduction.md Run 6)
+    "e0-1000": {"train": {"episodes": 1000}, "scenario": {"e_0": 1000.0}},
 }
 
 
