@@ -8,15 +8,20 @@ return mode (xi_rd, eqn:4.28) and the FST. It answers whether the reward prefers
 another, e.g. a learned policy to a plan that latches both clusters.
 
     .venv/bin/python examples/reward_terms.py figures/paper5/data/optimised figures/run5/data/sctpd-s0
+
+A folder without a logged episode is one ``error:`` line and exit code 2.
 """
 from __future__ import annotations
 
+import argparse
 import sys
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
 from uavsec.env.core import SecureUavEnv
+from uavsec.errors import UavsecError
 from uavsec.model.scenario import build_scenario
 from uavsec.runfiles.folder import resolve_episode
 from uavsec.stages.latch import episode_plan
@@ -43,8 +48,20 @@ def reward_terms_of(run_dir: str) -> pd.DataFrame:
     return table
 
 
-if __name__ == "__main__":
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("folders", nargs="+", metavar="FOLDER",
+                    help="a run or evaluation folder with a logged episode (as `uavsec latch --episode` takes)")
+    args = ap.parse_args(argv)
     pd.set_option("display.width", 200)
-    for folder in sys.argv[1:]:
-        print(f"== {folder}")
-        print(reward_terms_of(folder).round(1).to_string(index=False))
+    try:
+        for folder in args.folders:
+            print(f"== {folder}\n{reward_terms_of(folder).round(1).to_string(index=False)}")
+    except UavsecError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,25 +1,34 @@
 """Who each D served, and how close it came to the users it did not (issue 25's latch diagnosis).
 
-For a logged episode (a run's ``eval/episode.mcap``, or an optimised plan's ``episode.mcap``), per
+For a logged episode (a run's ``eval/episode.mcap``, an optimised plan's ``episode.mcap``, or the run or
+evaluation folder that holds one), per
 cluster: the D's highest Jain index and the slot its latch closed (eqn:4.17), then per user its
 cumulative secrecy throughput (eqn:4.12), the slots it was scheduled (eqn:4.19), the D's closest
 horizontal approach (m, slot), the secrecy rate there and at best, and E's distance then.
 
-    .venv/bin/python examples/user_service.py figures/run5/data/sctpd-s0/eval/episode.mcap \\
-        figures/paper5/data/optimised/episode.mcap
+    .venv/bin/python examples/user_service.py figures/run6/data/sctpd-s0 figures/paper5/data/optimised
+
+A path without a logged episode is one ``error:`` line and exit code 2.
 """
 from __future__ import annotations
 
+import argparse
 import sys
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
+from uavsec.errors import UavsecError
 from uavsec.runfiles.export import episode_tables
+from uavsec.runfiles.folder import resolve_episode
 
 
-def user_service(mcap: str) -> pd.DataFrame:
-    """One row per user of the logged episode ``mcap`` (the columns of this module's docstring)."""
+def user_service(episode: str | Path) -> pd.DataFrame:
+    """One row per user of the logged episode (an ``episode.mcap``, or a folder holding one; the columns of
+    this module's docstring)."""
+    mcap = resolve_episode(episode)[0] if Path(episode).is_dir() else episode
     tables = episode_tables(mcap)
     users, uavs = tables["user_slots"], tables["uav_slots"]
     eve = uavs[uavs.uav == "E"].set_index("slot")
@@ -42,8 +51,20 @@ def user_service(mcap: str) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values(["D", "user"])
 
 
-if __name__ == "__main__":
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("episodes", nargs="+", metavar="EPISODE",
+                    help="an episode.mcap, or a run or evaluation folder holding one")
+    args = ap.parse_args(argv)
     pd.set_option("display.width", 200)
-    for path in sys.argv[1:]:
-        print(f"== {path}")
-        print(user_service(path).round(2).to_string(index=False))
+    try:
+        for path in args.episodes:
+            print(f"== {path}\n{user_service(path).round(2).to_string(index=False)}")
+    except UavsecError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
