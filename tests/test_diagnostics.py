@@ -101,3 +101,10 @@ def test_user_service_agrees_with_the_evaluation_summary():
     for d, slot in summary["latched_from_slot"].items():
         assert set(table[table.D == d].latched_from) == {slot}
     assert (table.scheduled_slots > 0).all() and table.closest_m.lt(35).all()
+
+
+@pytest.mark.parametrize("name", ["user_service", "reward_terms"])
+def test_diagnostics_refuse_a_folder_without_an_episode_in_one_line(name, tmp_path, capsys):
+    assert _example(name).main([str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "missing" in err and err.count("\n") == 1
