@@ -27,7 +27,6 @@ a sweep folder whose every done trial has ``eval/``, plus the references ``tour`
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import NamedTuple, Sequence
 
@@ -36,7 +35,7 @@ import pandas as pd
 
 from uavsec.config import SCHEMES, Config, with_overrides
 from uavsec.env.core import SecureUavEnv, SlotRecord
-from uavsec.errors import InputFileError, UavsecError
+from uavsec.errors import InputFileError
 from uavsec.model.scenario import Scenario
 from uavsec.runfiles.discovery import REFERENCES, find_runs
 from uavsec.runfiles.folder import EvalFiles, RunFiles, display, load_run_config, load_run_scenario, resolve_episode
@@ -44,6 +43,8 @@ from uavsec.stages.bench import learned_policy, reference_run
 from uavsec.stages.latch import episode_plan
 from uavsec.stages.metrics import episode_metrics, run_episode
 from uavsec.stages.plan_csv import Plan, plan_policy
+
+from _cli import one_line_errors  # examples/_cli.py: the scripts' error line
 
 REPO = Path(__file__).resolve().parents[1]
 RUN4 = REPO / "figures" / "paper5" / "data"
@@ -292,7 +293,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = args.data or ([RUN4, DEFAULT_SCENARIO] if args.question == "energy" else [RUN4])
     pd.set_option("display.width", 250)
     pd.set_option("display.max_columns", 30)
-    try:
+
+    def work() -> None:
         if args.question == "zero-rate":
             print(zero_rate_table(data).round(3).to_string(index=False))
         elif args.question == "energy":
@@ -300,10 +302,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             for d in data:
                 print(f"== {display(Path(d))}\n{ben1_report(ben1_sign(episodes(d, learned_only=True)))}")
-    except UavsecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    return 0
+    return one_line_errors(work)
 
 
 if __name__ == "__main__":

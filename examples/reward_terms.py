@@ -21,12 +21,13 @@ import numpy as np
 import pandas as pd
 
 from uavsec.env.core import SecureUavEnv
-from uavsec.errors import UavsecError
 from uavsec.model.scenario import build_scenario
 from uavsec.runfiles.folder import resolve_episode
 from uavsec.stages.latch import episode_plan
 from uavsec.stages.metrics import run_episode
 from uavsec.stages.plan_csv import plan_policy
+
+from _cli import print_tables  # examples/_cli.py: the scripts' shared output and error line
 
 TERMS = ("energy", "return_dist", "arrival", "secrecy", "accel", "distance")
 
@@ -52,15 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("folders", nargs="+", metavar="FOLDER",
                     help="a run or evaluation folder with a logged episode (as `uavsec latch --episode` takes)")
-    args = ap.parse_args(argv)
-    pd.set_option("display.width", 200)
-    try:
-        for folder in args.folders:
-            print(f"== {folder}\n{reward_terms_of(folder).round(1).to_string(index=False)}")
-    except UavsecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    return 0
+    return print_tables(ap.parse_args(argv).folders, reward_terms_of, 1)
 
 
 if __name__ == "__main__":

@@ -20,9 +20,10 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from uavsec.errors import UavsecError
 from uavsec.runfiles.export import episode_tables
 from uavsec.runfiles.folder import resolve_episode
+
+from _cli import print_tables  # examples/_cli.py: the scripts' shared output and error line
 
 
 def user_service(episode: str | Path) -> pd.DataFrame:
@@ -55,15 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("episodes", nargs="+", metavar="EPISODE",
                     help="an episode.mcap, or a run or evaluation folder holding one")
-    args = ap.parse_args(argv)
-    pd.set_option("display.width", 200)
-    try:
-        for path in args.episodes:
-            print(f"== {path}\n{user_service(path).round(2).to_string(index=False)}")
-    except UavsecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    return 0
+    return print_tables(ap.parse_args(argv).episodes, user_service, 2)
 
 
 if __name__ == "__main__":

@@ -63,9 +63,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def module_from_file(path: Path):
-    """The Python file ``path`` imported as a module of its own name (for scripts outside the package)."""
+    """The Python file ``path`` imported as a module of its own name (for scripts outside the package), as
+    running it would: its folder importable (examples/_cli.py), the module registered (dataclasses need it)."""
+    if str(path.parent) not in sys.path:
+        sys.path.append(str(path.parent))
     spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = module
     spec.loader.exec_module(module)
     return module
 
