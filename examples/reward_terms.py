@@ -8,6 +8,7 @@ return mode (xi_rd, eqn:4.28) and the FST. It answers whether the reward prefers
 another, e.g. a learned policy to a plan that latches both clusters.
 
     .venv/bin/python examples/reward_terms.py figures/paper5/data/optimised figures/run5/data/sctpd-s0
+    .venv/bin/python examples/reward_terms.py figures/paper5/data/optimised --set scenario.e_0=1000.0
 
 A folder without a logged episode is one ``error:`` line and exit code 2.
 """
@@ -20,6 +21,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from uavsec.config import with_sets
 from uavsec.env.core import SecureUavEnv
 from uavsec.model.scenario import build_scenario
 from uavsec.runfiles.folder import resolve_episode
@@ -32,9 +34,12 @@ from _cli import print_tables  # examples/_cli.py: the scripts' shared output an
 TERMS = ("energy", "return_dist", "arrival", "secrecy", "accel", "distance")
 
 
-def reward_terms_of(run_dir: str) -> pd.DataFrame:
-    """One row per agent: each reward term summed over the slots it flew, its return and return-mode slots."""
+def reward_terms_of(run_dir: str, sets: Sequence[str] = ()) -> pd.DataFrame:
+    """One row per agent: each reward term summed over the slots it flew, its return and return-mode slots;
+    ``sets`` (``section.key=value``) change the run's configuration first, e.g. ``scenario.e_0=1000.0`` to
+    score the same flight under another return reserve."""
     mcap, cfg = resolve_episode(run_dir)
+    cfg = with_sets(cfg, tuple(sets))
     plan = episode_plan(mcap, cfg)
     env = SecureUavEnv(cfg, build_scenario(cfg))
     records = run_episode(env, plan_policy(plan), max_slots=plan.num_slots)
@@ -53,7 +58,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("folders", nargs="+", metavar="FOLDER",
                     help="a run or evaluation folder with a logged episode (as `uavsec latch --episode` takes)")
-    return print_tables(ap.parse_args(argv).folders, reward_terms_of, 1)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="change the run's configuration before scoring (repeatable), e.g. scenario.e_0=1000.0")
+    args = ap.parse_args(argv)
+    return print_tables(args.folders, lambda folder: reward_terms_of(folder, args.sets), 1)
 
 
 if __name__ == "__main__":

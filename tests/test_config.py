@@ -101,3 +101,11 @@ def test_e0_profile_is_the_paper_profile_with_e0_1000():
     """Run 6 was started as `--profile paper --set scenario.e_0=1000.0`; the named profile resolves to the same."""
     assert load_config(None, profile="e0-1000") == load_config(None, ["scenario.e_0=1000.0"], profile="paper")
     assert load_config(None, profile="e0-1000").scenario.e_0 == 1000.0
+
+
+def test_with_sets_applies_and_validates_set_expressions():
+    from uavsec.config import with_sets
+    cfg = with_sets(load_config(None), ["scenario.e_0=1000.0", "train.gamma=0.95"])
+    assert (cfg.scenario.e_0, cfg.train.gamma) == (1000.0, 0.95)
+    with pytest.raises(ConfigError, match="train.gamma"):
+        with_sets(cfg, ["train.gamma=2"])

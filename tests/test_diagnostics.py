@@ -108,3 +108,13 @@ def test_diagnostics_refuse_a_folder_without_an_episode_in_one_line(name, tmp_pa
     assert _example(name).main([str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "missing" in err and err.count("\n") == 1
+
+
+def test_reward_terms_score_a_flight_under_another_e0():
+    """docs/reproduction.md Run 6: under E_0 = 1000 J the optimised plan's route is worth 22,258 to its D2 and
+    22,127 to its D1; under its own 2000 J D1 spends 47 of its slots in return mode (Run 5)."""
+    rt = _example("reward_terms")
+    at_1000 = rt.reward_terms_of(str(OPTIMISED), ["scenario.e_0=1000.0"]).set_index("agent")
+    assert round(at_1000.total["D2"]) == 22258 and round(at_1000.total["D1"]) == 22127
+    own = rt.reward_terms_of(str(OPTIMISED)).set_index("agent")
+    assert own.return_slots["D1"] == 47 and at_1000.return_slots["D1"] == 24

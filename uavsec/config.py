@@ -274,6 +274,18 @@ def parse_set(expr: str) -> tuple[list[str], Any]:
     return key.split("."), value
 
 
+def _apply_set(cfg: Config, expr: str) -> Config:
+    """``cfg`` with one ``--set section.key=value`` applied (not yet validated)."""
+    keys, value = parse_set(expr)
+    nested: Any = value
+    for k in reversed(keys):
+        nested = {k: nested}
+    try:
+        return _apply_section(cfg, nested, "")
+    except ConfigError as exc:
+        raise ConfigError(f"--set {expr}: {exc}") from None
+
+
 def _toml_error(text: str, exc: tomllib.TOMLDecodeError) -> str:
     """tomllib's message, with a line number also when the error is at the end of the document."""
     msg = str(exc)
@@ -325,14 +337,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     if profile is not None:
         cfg = _apply_section(cfg, _profile_table(profile), "")
     for expr in overrides:
-        keys, value = parse_set(expr)
-        nested: Any = value
-        for k in reversed(keys):
-            nested = {k: nested}
-        try:
-            cfg = _apply_section(cfg, nested, "")
-        except ConfigError as exc:
-            raise ConfigError(f"--set {expr}: {exc}") from None
+        cfg = _apply_set(cfg, expr)
     if options:
         cfg = _apply_section(cfg, options, "")
     given = {tuple(parse_set(e)[0]) for e in overrides} | set(_flat_keys(options or {}))
@@ -413,6 +418,16 @@ def with_scheme(cfg: Config, scheme: str) -> Config:
     data = to_dict(cfg)
     data["scheme"] = scheme
     return config_from_dict(data)
+
+
+def with_sets(cfg: Config, exprs: list[str] | tuple[str, ...]) -> Config:
+    """A validated copy of ``cfg`` with each ``--set section.key=value`` applied in order (e.g. a run's
+    configuration scored again under another ``scenario.e_0``)."""
+    for expr in exprs:
+        cfg = _apply_set(cfg, expr)
+    new = fit_layouts(cfg)
+    validate(new)
+    return new
 
 
 def with_overrides(cfg: Config, changes: dict) -> Config:
