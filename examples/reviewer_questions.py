@@ -44,7 +44,7 @@ from uavsec.stages.latch import episode_plan
 from uavsec.stages.metrics import episode_metrics, run_episode
 from uavsec.stages.plan_csv import Plan, plan_policy
 
-from _cli import one_line_errors  # examples/_cli.py: the scripts' error line
+from _cli import consecutive_runs, format_runs, one_line_errors  # examples/_cli.py: what the scripts share
 
 REPO = Path(__file__).resolve().parents[1]
 RUN4 = REPO / "figures" / "paper5" / "data"
@@ -102,8 +102,7 @@ def _range(values: Sequence[float], fmt: str = ".1f") -> str:
 
 def _slots(slots: np.ndarray) -> str:
     """Sorted slot numbers as runs, e.g. '80-86, 90'."""
-    runs = np.split(slots, np.flatnonzero(np.diff(slots) > 1) + 1) if slots.size else []
-    return ", ".join(f"{r[0]}-{r[-1]}" if r.size > 1 else f"{r[0]}" for r in runs) or "-"
+    return format_runs(consecutive_runs(slots))
 
 
 # ------------------------------------------------------------------ Q1: zero-rate scheduling (eqn:4.19)

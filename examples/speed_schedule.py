@@ -34,9 +34,10 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
-from uavsec.errors import UavsecError
 from uavsec.runfiles.export import episode_tables
 from uavsec.runfiles.folder import resolve_episode
+
+from _cli import consecutive_runs, format_runs, one_line_errors  # examples/_cli.py: what the scripts share
 
 RUN4 = Path(__file__).resolve().parents[1] / "figures" / "paper5" / "data"
 DEFAULT_EPISODES = [RUN4 / f"sctpd-s{seed}" for seed in range(5)]
@@ -129,14 +130,12 @@ def touring(slots: pd.DataFrame) -> pd.DataFrame:
 
 def runs_of(mask: pd.Series) -> list[pd.Index]:
     """The maximal runs of consecutive slots where ``mask`` (indexed by slot) is true."""
-    slots = mask.index[mask.to_numpy()]
-    breaks = np.flatnonzero(np.diff(slots) != 1) + 1
-    return [pd.Index(part) for part in np.split(slots, breaks)] if len(slots) else []
+    return [pd.Index(run) for run in consecutive_runs(mask.index[mask.to_numpy()])]
 
 
 def ranges(slots: Sequence[pd.Index]) -> str:
     """'28-29,71-76' for runs of slots."""
-    return ",".join(f"{r[0]}-{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in slots) or "-"
+    return format_runs(slots, ",")
 
 
 def speed_row(f: DFlight) -> dict:
@@ -226,18 +225,8 @@ def tables(episodes: Sequence[Episode]) -> dict[str, pd.DataFrame]:
     return {name: pd.DataFrame(rows) for name, rows in out.items()}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("episodes", nargs="*", metavar="EPISODE_OR_RUN",
-                    help="an episode.mcap, or a run or evaluation folder holding one "
-                         "(default: Run 4's SCTPD evaluations, figures/paper5/data/sctpd-s0..s4)")
-    args = ap.parse_args(argv)
-    pd.set_option("display.width", 250)
-    try:
-        t = tables([load_episode(p) for p in (args.episodes or DEFAULT_EPISODES)])
-    except UavsecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
+def print_report(t: dict[str, pd.DataFrame]) -> None:
+    """The three :func:`tables`, then the service runs counted over all episodes."""
     print(f"== Figs. 7a/7b: speed (m/s) by distance (m) to the nearest unserved user, touring slots "
           f"(fast: >= {FAST_MPS:g} m/s; home: within {HOME_RADIUS_M:g} m of home to the end)")
     print(t["speed"].round(2).to_string(index=False))
@@ -251,7 +240,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     total = service.groupby("D")[["runs", "interior", "start", "end", "at_closest"]].sum()
     print("all episodes:", "; ".join(f"{d}: peak inside {r.interior} of {r.runs} runs, within a slot of the "
                                      f"closest approach in {r.at_closest}" for d, r in total.iterrows()))
-    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("episodes", nargs="*", metavar="EPISODE_OR_RUN",
+                    help="an episode.mcap, or a run or evaluation folder holding one "
+                         "(default: Run 4's SCTPD evaluations, figures/paper5/data/sctpd-s0..s4)")
+    args = ap.parse_args(argv)
+    pd.set_option("display.width", 250)
+    return one_line_errors(lambda: print_report(tables([load_episode(p) for p in (args.episodes or DEFAULT_EPISODES)])))
 
 
 if __name__ == "__main__":

@@ -425,9 +425,7 @@ def with_sets(cfg: Config, exprs: list[str] | tuple[str, ...]) -> Config:
     configuration scored again under another ``scenario.e_0``)."""
     for expr in exprs:
         cfg = _apply_set(cfg, expr)
-    new = fit_layouts(cfg)
-    validate(new)
-    return new
+    return with_overrides(cfg, {})
 
 
 def with_overrides(cfg: Config, changes: dict) -> Config:

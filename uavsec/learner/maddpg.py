@@ -162,7 +162,8 @@ class MADDPG:
     def __deepcopy__(self, memo: dict) -> MADDPG:
         """An independent learner in the same state. (A field-by-field copy would not do: ``nn.Parameter``'s
         deepcopy clones each parameter on its own, so the copy's networks would no longer be views of the
-        flat tensors its optimizers step on.)"""
+        flat tensors its optimizers step on. The state is copied because ``Optimizer.load_state_dict`` keeps
+        the tensors it is given: the two learners would share their Adam moments.)"""
         clone = MADDPG(self.num_agents, self.obs_dim, self.act_dim, self.num_scalars, self.cfg, device=self.device)
         clone.to(self.actor_flat.data.dtype)
         clone.load_state_dict(copy.deepcopy(self.state_dict(), memo))

@@ -166,17 +166,16 @@ class StackedCritic(StackedNet):
         bias = b + (self.expand.bias[:, None, None, :] @ expanded).sum(1)                        # (A, 1, H)
         return torch.cat((folded.view(A, A * self.obs_dim, H), act_rows), dim=1), bias
 
-    @staticmethod
-    def joint_input(obs: Tensor, act: Tensor) -> Tensor:
-        """``[o_1, .., o_A, a_1, .., a_A]`` per row: ``(B, A, obs_dim), (..., B, A, act_dim) -> (..., B, K)``."""
-        obs = obs.reshape(obs.shape[0], -1).expand(*act.shape[:-2], -1)
-        return torch.cat((obs, act.flatten(-2)), dim=-1)
+    def joint_input(self, obs: Tensor, act: Tensor) -> Tensor:
+        """``[o_1, .., o_A, a_1, .., a_A]`` per row, one view for every critic: ``(B, A, obs_dim), (B, A, act_dim)
+        -> (A, B, K)``."""
+        x = torch.cat((obs.flatten(1), act.flatten(1)), dim=-1)
+        return x.expand(self.num_agents, -1, -1)
 
     def forward(self, obs: Tensor, act: Tensor) -> Tensor:
         """``Q (A, B)`` of the joint observation ``(B, A, obs_dim)`` and joint action ``(B, A, act_dim)``."""
         w, b = self.folded_first_layer()
-        x = self.joint_input(obs, act).expand(self.num_agents, -1, -1)
-        return self.mlp.forward_from(torch.baddbmm(b, x, w)).squeeze(-1)
+        return self.mlp.forward_from(torch.baddbmm(b, self.joint_input(obs, act), w)).squeeze(-1)
 
     def forward_own(self, obs: Tensor, act: Tensor, own_act: Tensor) -> Tensor:
         """``Q_i(s, a_1, .., own_act_i, .., a_A)`` for every i: ``own_act (A, B, act_dim)`` -> ``(A, B)``.
@@ -187,7 +186,6 @@ class StackedCritic(StackedNet):
         """
         w, b = self.folded_first_layer()
         with torch.no_grad():   # the buffer's joint input, shared by every critic; a_i's rows of W_i set to 0
-            x = self.joint_input(obs, act).expand(self.num_agents, -1, -1)
-            base = torch.baddbmm(b, x, w * self.others_rows)
+            base = torch.baddbmm(b, self.joint_input(obs, act), w * self.others_rows)
         w_own = torch.take_along_dim(w, self.own_action_rows[:, :, None], dim=1)                # (A, act, H)
         return self.mlp.forward_from(torch.baddbmm(base, own_act, w_own)).squeeze(-1)
