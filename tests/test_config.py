@@ -103,6 +103,13 @@ def test_e0_profile_is_the_paper_profile_with_e0_1000():
     assert load_config(None, profile="e0-1000").scenario.e_0 == 1000.0
 
 
+def test_run7_profile_is_horizon_demos_with_e0_1000():
+    """Run 7 was started as `--profile horizon-demos --set scenario.e_0=1000.0`; the named profile resolves to the same."""
+    named = load_config(None, profile="horizon-demos-e0-1000")
+    assert named == load_config(None, ["scenario.e_0=1000.0"], profile="horizon-demos")
+    assert (named.scenario.e_0, named.train.gamma, named.train.n_step) == (1000.0, 0.99, 5)
+
+
 def test_with_sets_applies_and_validates_set_expressions():
     from uavsec.config import with_sets
     cfg = with_sets(load_config(None), ["scenario.e_0=1000.0", "train.gamma=0.95"])

@@ -437,6 +437,11 @@ def with_overrides(cfg: Config, changes: dict) -> Config:
 
 # ---------------------------------------------------------------- profiles
 
+# Run 5's learner options (issue 25; docs/model.md sec. 10), shared by the two horizon-demos profiles
+HORIZON_DEMOS: dict[str, Any] = {"episodes": 1000, "gamma": 0.99, "n_step": 5, "noise_sigma_start": 0.3,
+                                 "noise_decay_episodes": 300, "observe_latch": True,
+                                 "demo_plans": ("tour", "figures/paper5/data/optimised/plan.csv"), "demo_episodes": 20}
+
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # a smoke test that visibly learns: the paper's networks with a quarter of its batch, a short warm-up,
     # 300 episodes, and the paper profile's E_0 = 2000 J (with 500 J no D learned to come home); about 7.5
@@ -458,17 +463,17 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # earns it, is worth about 1 Mbit to the learner (`uavsec latch`); the screen (docs/reproduction.md,
     # Run 5) found the latch learned only with noisy demonstrations of the tour and the optimised plan
     # in the replay buffer. Paper values changed: gamma (0.9 -> 0.99) and the exploration schedule.
-    "horizon-demos": {"train": {"episodes": 1000, "gamma": 0.99, "n_step": 5, "noise_sigma_start": 0.3,
-                                "noise_decay_episodes": 300, "observe_latch": True,
-                                "demo_plans": ("tour", "figures/paper5/data/optimised/plan.csv"),
-                                "demo_episodes": 20},
-                      "scenario": {"e_0": 2000.0}},
+    "horizon-demos": {"train": dict(HORIZON_DEMOS), "scenario": {"e_0": 2000.0}},
     # Run 6 (issue 25): the paper profile with E_0 = 1000 J instead of 2000, named for what it changes; every
     # hyper-parameter the paper states is kept. E_0 (not given by the paper) decides when a D enters return
     # mode, where FST counts 1 per Mbit instead of 25 (eqn:4.32): with 2000 J the optimised plan, which latches
     # both clusters, earns less reward than the learned flights that skip a user, with 1000 J more
     # (docs/model.md sec. 5, docs/reproduction.md Run 6)
     "e0-1000": {"train": {"episodes": 1000}, "scenario": {"e_0": 1000.0}},
+    # Run 7 (issue 25): horizon-demos with e0-1000's E_0. Run 6's gamma = 0.9 learner skips D2's far user U7
+    # on 3 of 4 seeds although the reward pays for serving it, and demonstrations alone did not change that
+    # (docs/reproduction.md, Run 6); the horizon-demos options taught D2 its latch on every screened seed
+    "horizon-demos-e0-1000": {"train": dict(HORIZON_DEMOS), "scenario": {"e_0": 1000.0}},
 }
 
 
