@@ -156,6 +156,17 @@ def test_cli_resume_keeps_the_runs_scheme_and_target(tmp_path: Path) -> None:
     assert len(pd.read_csv(run / "metrics.csv")) == 4
 
 
+def test_an_extended_run_says_its_new_target_in_config_toml(tmp_path: Path) -> None:
+    """A run resumed to more episodes (Run 7's seed 0 went from 400 to 1000) stores the target it trained to,
+    as an uninterrupted run of that length does, so a later `--resume` alone keeps it."""
+    full = train(tiny(episodes=4), tmp_path / "full", progress=False)
+    part = train(tiny(episodes=2), tmp_path / "part", progress=False)
+    train(tiny(episodes=4), part, progress=False, resume=True)
+    assert (part / "config.toml").read_text() == (full / "config.toml").read_text()
+    assert load_config(part / "config.toml").train.episodes == 4
+    assert (part / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
+
+
 def test_resume_defaults_come_from_the_stored_run(tmp_path: Path) -> None:
     """resume_defaults: the stored scheme and episode target fill what the command leaves out."""
     from uavsec.stages.training_folder import resume_defaults

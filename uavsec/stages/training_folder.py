@@ -125,7 +125,9 @@ def open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: 
     """Prepare the run directory and the process: returns (config as it runs, scenario, checkpoint or None).
 
     A new run writes ``clusters.json`` and ``config.toml`` (what ran: precision resolved); a resumed one
-    reads its checkpoint and its stored clustering.
+    reads its checkpoint and its stored clustering, and rewrites ``config.toml`` where it runs otherwise
+    (:data:`RESUME_MAY_CHANGE`: an extended episode target, other threads or device), so that the file says
+    what the finished run trained.
     """
     cfg, resuming = prepare_run_dir(cfg, files, resume, force, notify)
     cfg, note = resolve_run_config(cfg)   # config.toml says what ran
@@ -135,6 +137,8 @@ def open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: 
         torch.set_num_threads(cfg.train.threads)
     if resuming:
         state = load_checkpoint(files.checkpoint)
+        if files.config.read_text() != (text := to_toml(cfg)):   # extended, or other threads or device
+            write_text_atomic(files.config, text)
         return cfg, load_run_scenario(files.root, cfg), state
     scenario = build_scenario(cfg)
     write_clusters(scenario.clustering, files.clusters)
