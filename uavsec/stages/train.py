@@ -36,7 +36,7 @@ from .checkpoint import restore_checkpoint, save_checkpoint
 from .demonstrations import store_demonstrations
 from .interrupt import GracefulInterrupt
 from .metrics import episode_metrics, metric_columns
-from .training_folder import open_run, refuse_before_writing, training_lock
+from .training_folder import open_run, record_config, refuse_before_writing, training_lock
 
 SATURATED = 0.999  # |lambda| above this counts as a saturated actor output (metrics.csv saturation_*)
 # called after every slot with (episode, slot, stop_requested): a test holds a real run at a chosen point
@@ -141,6 +141,8 @@ def _train(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: bo
     agent, buffer = make_learner(cfg, env)
     columns = metric_columns(env.agents)
     rows, start = restore_checkpoint(state, files, agent, buffer, columns) if state is not None else ([], 0)
+    if state is not None:
+        record_config(cfg, files)
     if start == 0 and cfg.train.demo_episodes:
         agent.demo_transitions = store_demonstrations(cfg, env, buffer, notify)
         if cfg.train.demo_keep:

@@ -125,9 +125,8 @@ def open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: 
     """Prepare the run directory and the process: returns (config as it runs, scenario, checkpoint or None).
 
     A new run writes ``clusters.json`` and ``config.toml`` (what ran: precision resolved); a resumed one
-    reads its checkpoint and its stored clustering, and rewrites ``config.toml`` where it runs otherwise
-    (:data:`RESUME_MAY_CHANGE`: an extended episode target, other threads or device), so that the file says
-    what the finished run trained.
+    reads its checkpoint and its stored clustering (:func:`record_config` then updates its ``config.toml``,
+    once the checkpoint is restored).
     """
     cfg, resuming = prepare_run_dir(cfg, files, resume, force, notify)
     cfg, note = resolve_run_config(cfg)   # config.toml says what ran
@@ -137,13 +136,21 @@ def open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: 
         torch.set_num_threads(cfg.train.threads)
     if resuming:
         state = load_checkpoint(files.checkpoint)
-        if files.config.read_text() != (text := to_toml(cfg)):   # extended, or other threads or device
-            write_text_atomic(files.config, text)
         return cfg, load_run_scenario(files.root, cfg), state
     scenario = build_scenario(cfg)
     write_clusters(scenario.clustering, files.clusters)
-    write_text_atomic(files.config, to_toml(cfg))
+    record_config(cfg, files)
     return cfg, scenario, None
+
+
+def record_config(cfg: Config, files: RunFiles) -> None:
+    """Write ``config.toml`` (atomically) unless it already says ``cfg``: a new run's, or a resumed run's that
+    runs otherwise (:data:`RESUME_MAY_CHANGE`: an extended episode target, other threads or device), so
+    that the file says what the run trained. A resumed run calls it only after its checkpoint is
+    restored, so a checkpoint that does not fit leaves the folder as it was."""
+    text = to_toml(cfg)
+    if not files.config.is_file() or files.config.read_text() != text:
+        write_text_atomic(files.config, text)
 
 
 def refuse_before_writing(cfg: Config, files: RunFiles, resume: bool, force: bool) -> None:
