@@ -453,7 +453,8 @@ def test_collect_copies_done_trials_small_files_only(local_sweep: Path, tmp_path
 
 def test_trials_start_seed_by_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The scheduler hands out every scheme of seed 0 before any trial of seed 1, so a sweep cut
-    short still compares all schemes at the seeds it reached (a fake backend records the order)."""
+    short still compares all schemes at the seeds it reached, and a trial already under way before
+    both (a fake backend records the order)."""
     import uavsec.sweep.runner as runner
 
     started: list[str] = []
@@ -480,6 +481,13 @@ def test_trials_start_seed_by_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert started == ["sctpd-s0", "ben2-s0", "sctpd-s1", "ben2-s1"]
     assert [t.name for t in result.trials] == ["sctpd-s0", "sctpd-s1", "ben2-s0", "ben2-s1"]  # sweep.json order
     assert result.count("failed") == 4
+    # a trial already under way (its checkpoint) goes first when the sweep is run again (Run 7's seed 4 had
+    # waited behind two new trials of seed 0)
+    (tmp_path / "sw" / "ben2-s1").mkdir(exist_ok=True)
+    (tmp_path / "sw" / "ben2-s1" / "checkpoint.pt").write_bytes(b"")
+    started.clear()
+    sw.run_sweep(spec, tmp_path / "sw", progress=False)
+    assert started == ["ben2-s1", "sctpd-s0", "ben2-s0", "sctpd-s1"]
 
 
 def test_a_worker_interrupted_mid_trial_starts_no_other(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -192,9 +192,11 @@ class _Schedule:
     def __init__(self, out: Path, spec: SweepSpec, trials: list[Trial], todo: list[Trial], meta: dict, be: Any,
                  configs: dict[str, Any], progress: bool):
         self.out, self.spec, self.trials, self.meta, self.be, self.configs = out, spec, trials, meta, be, configs
-        # seed-major order (all schemes of seed 0, then seed 1, ...): a sweep cut short still
-        # holds every scheme at the seeds it reached, which is what a comparison needs
-        self.queue = sorted(todo, key=lambda t: spec.seeds.index(t.seed))  # stable: keeps scheme x grid order
+        # trials under way (a checkpoint) first, so a resumed sweep finishes what it started; then seed-major
+        # (all schemes of seed 0, then seed 1, ...), so a sweep cut short still holds every scheme at the
+        # seeds it reached, which is what a comparison needs. Stable: keeps the scheme x grid order.
+        self.queue = sorted(todo, key=lambda t: (not RunFiles(out / t.name).checkpoint.exists(),
+                                                 spec.seeds.index(t.seed)))
         self.inflight: dict[Any, Trial] = {}
         self.seen = {t.name: (t.episodes if t.status == "done" else _episodes_in(RunFiles(out / t.name).metrics))
                      for t in trials}
