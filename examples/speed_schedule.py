@@ -133,11 +133,6 @@ def runs_of(mask: pd.Series) -> list[pd.Index]:
     return [pd.Index(run) for run in consecutive_runs(mask.index[mask.to_numpy()])]
 
 
-def ranges(slots: Sequence[pd.Index]) -> str:
-    """'28-29,71-76' for runs of slots."""
-    return format_runs(slots, ",")
-
-
 def speed_row(f: DFlight) -> dict:
     """Figs. 7a/7b: the D's speed against the distance to its nearest unserved user, over touring slots."""
     tour = touring(f.slots)
@@ -145,10 +140,10 @@ def speed_row(f: DFlight) -> dict:
     by_bin = tour.speed.groupby(bins, observed=False)
     fast = runs_of(tour.speed >= FAST_MPS)
     home = f.slots[homing(f.slots)]
-    row = {"touring": ranges([tour.index[[0, -1]]]) if len(tour) else "-", "n": len(tour)}
+    row = {"touring": format_runs([tour.index[[0, -1]]], ",") if len(tour) else "-", "n": len(tour)}
     row |= {f"v{b}": v for b, v in by_bin.median().items()} | {f"n{b}": k for b, k in by_bin.size().items()}
     return row | {"rho": spearman(tour.d_unserved, tour.speed), "fast%": 100 * (tour.speed >= FAST_MPS).mean(),
-                  "burst": max(map(len, fast), default=0), "top": tour.speed.max(), "fast_slots": ranges(fast),
+                  "burst": max(map(len, fast), default=0), "top": tour.speed.max(), "fast_slots": format_runs(fast, ","),
                   "home_n": len(home), "home_v": home.speed.median()}
 
 
@@ -211,7 +206,7 @@ def service_row(f: DFlight) -> dict:
     return {"runs": len(runs), "interior": int((runs.peak == "interior").sum()),
             "start": int((runs.peak == "start").sum()), "end": int((runs.peak == "end").sum()),
             "at_closest": int(runs.peak_at_closest.sum()), "rho_med": runs.rho.median(),
-            f"slots<{SERVICE_MIN_RATE}": sum(map(len, low)), "low_slots": ranges(low)}
+            f"slots<{SERVICE_MIN_RATE}": sum(map(len, low)), "low_slots": format_runs(low, ",")}
 
 
 def tables(episodes: Sequence[Episode]) -> dict[str, pd.DataFrame]:

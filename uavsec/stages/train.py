@@ -141,8 +141,7 @@ def _train(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: bo
     agent, buffer = make_learner(cfg, env)
     columns = metric_columns(env.agents)
     rows, start = restore_checkpoint(state, files, agent, buffer, columns) if state is not None else ([], 0)
-    if state is not None:
-        record_config(cfg, files)
+    record_config(cfg, files)   # what this run trains: a resumed run's may extend its target
     if start == 0 and cfg.train.demo_episodes:
         agent.demo_transitions = store_demonstrations(cfg, env, buffer, notify)
         if cfg.train.demo_keep:

@@ -124,9 +124,8 @@ def open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: 
               notify: Callable[[str], None]) -> tuple[Config, Scenario, dict | None]:
     """Prepare the run directory and the process: returns (config as it runs, scenario, checkpoint or None).
 
-    A new run writes ``clusters.json`` and ``config.toml`` (what ran: precision resolved); a resumed one
-    reads its checkpoint and its stored clustering (:func:`record_config` then updates its ``config.toml``,
-    once the checkpoint is restored).
+    A new run writes ``clusters.json``; a resumed one reads its checkpoint and its stored clustering. Either
+    way :func:`record_config` writes ``config.toml`` once the learner's state is in place.
     """
     cfg, resuming = prepare_run_dir(cfg, files, resume, force, notify)
     cfg, note = resolve_run_config(cfg)   # config.toml says what ran
@@ -139,15 +138,14 @@ def open_run(cfg: Config, files: RunFiles, resume: bool, force: bool, progress: 
         return cfg, load_run_scenario(files.root, cfg), state
     scenario = build_scenario(cfg)
     write_clusters(scenario.clustering, files.clusters)
-    record_config(cfg, files)
     return cfg, scenario, None
 
 
 def record_config(cfg: Config, files: RunFiles) -> None:
-    """Write ``config.toml`` (atomically) unless it already says ``cfg``: a new run's, or a resumed run's that
-    runs otherwise (:data:`RESUME_MAY_CHANGE`: an extended episode target, other threads or device), so
-    that the file says what the run trained. A resumed run calls it only after its checkpoint is
-    restored, so a checkpoint that does not fit leaves the folder as it was."""
+    """Write ``config.toml`` (atomically; precision resolved) unless it already says ``cfg``: a new run's, or a
+    resumed run's that runs otherwise (:data:`RESUME_MAY_CHANGE`: an extended episode target, other threads
+    or device), so that the file says what the run trained. Called after the checkpoint is restored, so a
+    checkpoint that does not fit leaves the folder as it was."""
     text = to_toml(cfg)
     if not files.config.is_file() or files.config.read_text() != text:
         write_text_atomic(files.config, text)
