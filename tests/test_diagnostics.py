@@ -1,5 +1,6 @@
 """The critic-fit diagnostic of claim 7 (`uavsec claims --critic-fit`): the loss it reports is the learner's;
-and the episode diagnostics of examples/ (user_service.py, reward_terms.py) against an evaluation's summary."""
+and the episode diagnostics of examples/ (user_service.py, reward_terms.py, jam_separation.py) against an
+evaluation's summary and log."""
 from __future__ import annotations
 
 import json
@@ -103,7 +104,7 @@ def test_user_service_agrees_with_the_evaluation_summary():
     assert (table.scheduled_slots > 0).all() and table.closest_m.lt(35).all()
 
 
-@pytest.mark.parametrize("name", ["user_service", "reward_terms"])
+@pytest.mark.parametrize("name", ["user_service", "reward_terms", "jam_separation"])
 def test_diagnostics_refuse_a_folder_without_an_episode_in_one_line(name, tmp_path, capsys):
     assert _example(name).main([str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
@@ -118,3 +119,16 @@ def test_reward_terms_score_a_flight_under_another_e0():
     assert round(at_1000.total["D2"]) == 22258 and round(at_1000.total["D1"]) == 22127
     own = rt.reward_terms_of(str(OPTIMISED)).set_index("agent")
     assert own.return_slots["D1"] == 47 and at_1000.return_slots["D1"] == 24
+
+
+def test_jam_separation_recomputes_the_logged_fst_rate():
+    """examples/jam_separation.py, on Run 7 seed 1's evaluation (docs/reproduction.md Run 7): J breaks C3 in
+    22 slots, all with E; its recomputed FST rate at the logged point is the environment's logged one
+    (eqn:4.20 from the channel functions against the env's accumulators), and in 11 of the slots keeping
+    D would have cost J more reward than kappa_L = -10; the optimised plan never breaks C3."""
+    js = _example("jam_separation")
+    slots = js.violation_costs(str(REPO / "figures" / "run7" / "data" / "sctpd-s1"))
+    assert len(slots) == 22 and slots.to_D_m.gt(50).all() and slots.to_E_m.lt(50).all()
+    np.testing.assert_allclose(slots.fst_rate_logged, slots.fst_rate_env, rtol=1e-5)
+    assert (slots.reward_loss > 10).sum() == 11 and round(slots.reward_loss.max(), 1) == 31.9
+    assert js.violation_costs(str(OPTIMISED)).empty

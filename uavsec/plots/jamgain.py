@@ -52,10 +52,12 @@ class SlotState:
     j_power: float
 
 
-def sum_secrecy(st: SlotState, chan: ChannelParams, j_pos: np.ndarray, j_power: np.ndarray) -> np.ndarray:
+def sum_secrecy(st: SlotState, chan: ChannelParams, j_pos: np.ndarray, j_power: np.ndarray,
+                weights: np.ndarray | None = None) -> np.ndarray:
     """Sum of the scheduled users' secrecy rates [R_{m,u} - R_{m,E}]^+ (eqn:4.9 - eqn:4.11) for J at ``j_pos``
     (G, 2) with power ``j_power`` (P,): shape (P, G), Mbit/s. The environment's functions (its gains and
-    distances too), for every J position and power at once, restricted to the scheduled (D, user) pairs."""
+    distances too), for every J position and power at once, restricted to the scheduled (D, user) pairs.
+    ``weights`` (M,): each D's term times its weight, e.g. its user's fairness factor for the FST rate (eqn:4.20)."""
     on = np.flatnonzero(st.scheduled >= 0)
     if on.size == 0:
         return np.zeros((j_power.size, j_pos.shape[0]))
@@ -69,7 +71,8 @@ def sum_secrecy(st: SlotState, chan: ChannelParams, j_pos: np.ndarray, j_power: 
     r_e = eavesdropper_rates(st.d_power, g_de, p_j[..., 0], g_je[:, None], chan)  # (P, G, M)   eqn:4.10
     # secrecy_rates wants D first and the users second: (M, S, P, G) against (M, P, G)
     sec = secrecy_rates(np.moveaxis(r_u, (2, 3), (0, 1)), np.moveaxis(r_e, 2, 0))  # eqn:4.11
-    return np.moveaxis(sec[on, np.arange(on.size)], 0, -1).sum(axis=-1)           # each D's own user, summed
+    own = np.moveaxis(sec[on, np.arange(on.size)], 0, -1)                         # (P, G, S) each D's own user
+    return (own if weights is None else own * weights[on]).sum(axis=-1)
 
 
 def allowed(st: SlotState, pts: np.ndarray, min_distance: float) -> np.ndarray:
