@@ -1,11 +1,12 @@
 """The critic-fit diagnostic of claim 7 (`uavsec claims --critic-fit`): the loss it reports is the learner's;
-and the episode diagnostics of examples/ (user_service.py, reward_terms.py, jam_separation.py) against an
-evaluation's summary and log."""
+and the episode diagnostics of examples/ (user_service.py, reward_terms.py, jam_separation.py,
+noisy_return.py) against an evaluation's summary and log."""
 from __future__ import annotations
 
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -104,7 +105,7 @@ def test_user_service_agrees_with_the_evaluation_summary():
     assert (table.scheduled_slots > 0).all() and table.closest_m.lt(35).all()
 
 
-@pytest.mark.parametrize("name", ["user_service", "reward_terms", "jam_separation"])
+@pytest.mark.parametrize("name", ["user_service", "reward_terms", "jam_separation", "noisy_return"])
 def test_diagnostics_refuse_a_folder_without_an_episode_in_one_line(name, tmp_path, capsys):
     assert _example(name).main([str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
@@ -132,3 +133,27 @@ def test_jam_separation_recomputes_the_logged_fst_rate():
     np.testing.assert_allclose(slots.fst_rate_logged, slots.fst_rate_env, rtol=1e-5)
     assert (slots.reward_loss > 10).sum() == 11 and round(slots.reward_loss.max(), 1) == 31.9
     assert js.violation_costs(str(OPTIMISED)).empty
+
+
+RUN7_S2 = REPO / "figures" / "run7" / "data" / "sctpd-s2"
+
+
+def test_noisy_return_without_noise_is_the_evaluation():
+    """examples/noisy_return.py at sigma 0 flies the committed policy as `uavsec eval` did: the same FST and
+    the same arrivals and J's separation violations as the evaluation's summary.json."""
+    table = _example("noisy_return").noisy_flights(str(RUN7_S2), sigma=0.0, episodes=1).set_index("agent")
+    summary = json.loads((RUN7_S2 / "eval" / "summary.json").read_text())
+    assert table.fst_mbit.iloc[0] == pytest.approx(summary["fst_mbit"], rel=1e-6)
+    assert table.home.to_dict() == {a: float(u["arrived"]) for a, u in summary["uavs"].items()}
+    assert table.j_violations.iloc[0] == pytest.approx(summary["uavs"]["J"]["distance_violation"])
+
+
+def test_noisy_return_is_seeded_and_the_noise_changes_the_flight():
+    """The same noise seed gives the same flights; sigma 0.1 (the run's own last sigma, the default) changes
+    the FST from the noiseless one."""
+    nr = _example("noisy_return")
+    a, b = (nr.noisy_flights(str(RUN7_S2), episodes=2, seed=3) for _ in range(2))
+    pd.testing.assert_frame_equal(a, b)
+    assert (a.sigma == 0.1).all()
+    summary = json.loads((RUN7_S2 / "eval" / "summary.json").read_text())
+    assert a.fst_mbit.iloc[0] != pytest.approx(summary["fst_mbit"], rel=1e-3)

@@ -37,8 +37,11 @@ from .train import make_learner, never_updated
 BENCH_COLUMNS = ("scheme", "fst_mbit", "total_secrecy_mbit", "avg_fairness", "slots", "avg_speed")
 
 
-def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Controller:
-    """The run's actors as a deterministic policy obs -> (speed, heading, power)."""
+def learned_policy(run_dir: str | Path, env: SecureUavEnv, noise_sigma: float = 0.0,
+                   rng: np.random.Generator | None = None) -> Controller:
+    """The run's actors as a policy obs -> (speed, heading, power): deterministic, or with ``noise_sigma`` > 0
+    Gaussian noise on the actions clipped to [-1, 1], the form of training's exploration (alg:algorithm1),
+    drawn from ``rng`` (how a policy fares under the noise it was trained with)."""
     files = RunFiles(Path(run_dir))
     if not files.policy.exists():
         raise InputFileError(f"{files.policy}: missing; the run has not finished "
@@ -49,8 +52,13 @@ def learned_policy(run_dir: str | Path, env: SecureUavEnv) -> Controller:
         raise InputFileError(f"{files.policy}: network shape {shape[0]} agents x {shape[1]} inputs does not fit this run's "
                              f"scenario ({env.num_agents} x {env.obs_dim})")
 
+    noise = rng if rng is not None else np.random.default_rng(0)
+
     def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return env.commands_from_actions(actors.act(obs))
+        lam = actors.act(obs)
+        if noise_sigma > 0:
+            lam = np.clip(lam + noise_sigma * noise.standard_normal(lam.shape), -1.0, 1.0)
+        return env.commands_from_actions(lam)
 
     return policy
 
