@@ -35,12 +35,11 @@ REACH_M = 20.0   # v_max * delta_t: where J could have been instead, in one slot
 STEP_M = 1.0
 
 
-def _weights(user: pd.DataFrame, st: SlotState, fair: bool) -> np.ndarray:
-    """Each D's weight in the FST rate: its scheduled user's logged fairness factor (1 for Ben1)."""
-    if not fair:
-        return np.ones(st.scheduled.size)
-    factors = user[user["slot"] == st.slot].set_index("user")["fairness_factor"]
-    return np.array([float(factors.get(f"U{u + 1}", 0.0)) if u >= 0 else 0.0 for u in st.scheduled])
+def _scheduled_users(user: pd.DataFrame, st: SlotState) -> pd.DataFrame:
+    """Each D's scheduled user's logged row of the slot (fairness factor, secrecy rate); zeros for a D
+    that schedules none."""
+    rows = user[user["slot"] == st.slot].set_index("user")[["fairness_factor", "secrecy_rate_mbps"]]
+    return rows.reindex([f"U{u + 1}" if u >= 0 else "-" for u in st.scheduled]).fillna(0.0)
 
 
 def _disc(centre: np.ndarray, reach: float) -> np.ndarray:
@@ -57,8 +56,7 @@ def violation_costs(run_dir: str, reach: float = REACH_M) -> pd.DataFrame:
     nearby (Mbit/s), and the loss weighed as J's reward."""
     mcap, cfg = resolve_episode(run_dir)
     tables = episode_tables(mcap)
-    uav = tables["uav_slots"]
-    states = slot_states(uav, tables["user_slots"])
+    states = slot_states(tables["uav_slots"], tables["user_slots"])
     s, r = cfg.scenario, cfg.rewards
     chan = ChannelParams.from_config(s)
     powers = np.linspace(0.0, s.jammer_max_power, POWER_LEVELS)
@@ -66,18 +64,17 @@ def violation_costs(run_dir: str, reach: float = REACH_M) -> pd.DataFrame:
     for st in states.values():
         if st.j_pos is None or allowed(st, st.j_pos[None], s.min_distance)[0]:
             continue
-        w = _weights(tables["user_slots"], st, cfg.fair_scheduling)
+        served = _scheduled_users(tables["user_slots"], st)
+        # FST weights (eqn:4.20): the scheduled users' fairness factors; Ben1's reward takes the plain rate
+        w = served["fairness_factor"].to_numpy() if cfg.fair_scheduling else np.ones(len(served))
         logged = float(sum_secrecy(st, chan, st.j_pos[None], np.array([st.j_power]), w)[0, 0])
-        nearest = float(horizontal_distances(st.j_pos[None], np.vstack([st.d_pos, st.eve[None]])).min())
-        pts = _disc(st.j_pos, max(reach, s.min_distance - nearest + 2 * STEP_M))  # at least out of the disc
+        dist = horizontal_distances(st.j_pos[None], np.vstack([st.d_pos, st.eve[None]]))[0]  # to D1..DM, E
+        pts = _disc(st.j_pos, max(reach, s.min_distance - dist.min() + 2 * STEP_M))  # at least out of the disc
         pts = pts[allowed(st, pts, s.min_distance)]
         best = float(sum_secrecy(st, chan, pts, powers, w).max()) if len(pts) else float("nan")
         loss = logged - best
-        d_rows = uav[(uav["slot"] == st.slot) & uav["uav"].str.startswith("D")].sort_values(
-            "uav", key=lambda c: c.str[1:].astype(int))
-        env_rate = float((d_rows["secrecy_rate_mbps"].fillna(0.0).to_numpy() * w).sum())
-        rows.append({"slot": st.slot, "to_E_m": float(np.hypot(*(st.j_pos - st.eve))),
-                     "to_D_m": float(np.hypot(*(st.d_pos - st.j_pos).T).min()), "fst_rate_env": env_rate,
+        rows.append({"slot": st.slot, "to_E_m": float(dist[-1]), "to_D_m": float(dist[:-1].min()),
+                     "fst_rate_env": float((served["secrecy_rate_mbps"].to_numpy() * w).sum()),
                      "fst_rate_logged": logged, "fst_rate_allowed": best, "loss_mbps": loss,
                      "reward_loss": r.kappa_th * loss * s.slot_s, "kappa_L": r.kappa_l})
     return pd.DataFrame(rows, columns=["slot", "to_E_m", "to_D_m", "fst_rate_env", "fst_rate_logged", "fst_rate_allowed",
@@ -85,16 +82,12 @@ def violation_costs(run_dir: str, reach: float = REACH_M) -> pd.DataFrame:
 
 
 def summary(run_dir: str, reach: float = REACH_M) -> pd.DataFrame:
-    """One row: the violating slots, and in how many of them keeping D would cost J more reward than
-    kappa_L; the median and total loss."""
+    """One row: the violating slots, in how many of them keeping D would cost J more reward than
+    |kappa_L|, the median loss and J's closest approach to E (NaN where J never breaks C3)."""
     t = violation_costs(run_dir, reach)
-    pays = (t["reward_loss"] > -t["kappa_L"]).sum() if len(t) else 0
-    return pd.DataFrame([{"violating_slots": len(t), "violation_pays": int(pays),
-                          "median_loss_mbps": t["loss_mbps"].median() if len(t) else float("nan"),
-                          "total_loss_mbit": t["loss_mbps"].sum(),
-                          "median_reward_loss": t["reward_loss"].median() if len(t) else float("nan"),
-                          "kappa_L": float(t["kappa_L"].iloc[0]) if len(t) else float("nan"),
-                          "closest_to_E_m": t["to_E_m"].min() if len(t) else float("nan")}])
+    return pd.DataFrame([{"violating_slots": len(t), "violation_pays": int((t["reward_loss"] > -t["kappa_L"]).sum()),
+                          "median_loss_mbps": t["loss_mbps"].median(), "median_reward_loss": t["reward_loss"].median(),
+                          "kappa_L": t["kappa_L"].max(), "closest_to_E_m": t["to_E_m"].min()}])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -36,8 +36,8 @@ EPISODES = 40
 
 def noisy_flights(run_dir: str, sigma: float | None = None, episodes: int = EPISODES, seed: int = 0) -> pd.DataFrame:
     """One row per agent: sigma, the share of the episodes it ended home, the misses' distances from its end
-    point (median, and how many ended within 3 arrival radii), and per episode the mean FST and J's
-    separation-violation share."""
+    point (median, and how many ended within 3 arrival radii); and, the same in every row, the means over
+    the episodes of the FST and of J's separation-violation share."""
     cfg = load_run_config(run_dir)
     env = SecureUavEnv(cfg, load_run_scenario(run_dir, cfg))
     sig = exploration_sigma(cfg.train, cfg.train.episodes) if sigma is None else sigma

@@ -52,11 +52,11 @@ def learned_policy(run_dir: str | Path, env: SecureUavEnv, noise_sigma: float = 
         raise InputFileError(f"{files.policy}: network shape {shape[0]} agents x {shape[1]} inputs does not fit this run's "
                              f"scenario ({env.num_agents} x {env.obs_dim})")
 
-    noise = rng if rng is not None else np.random.default_rng(0)
+    noise = rng or np.random.default_rng(0)
 
     def policy(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         lam = actors.act(obs)
-        if noise_sigma > 0:
+        if noise_sigma > 0:   # as MADDPG.act_and_actor explores, in numpy (the actors here are a Policy)
             lam = np.clip(lam + noise_sigma * noise.standard_normal(lam.shape), -1.0, 1.0)
         return env.commands_from_actions(lam)
 
