@@ -1,6 +1,6 @@
 """The critic-fit diagnostic of claim 7 (`uavsec claims --critic-fit`): the loss it reports is the learner's;
 and the episode diagnostics of examples/ (user_service.py, reward_terms.py, jam_separation.py,
-noisy_return.py) against an evaluation's summary and log."""
+noisy_return.py) against an evaluation's summary and log; accel_penalty.py against the physics and the critics."""
 from __future__ import annotations
 
 import json
@@ -105,7 +105,7 @@ def test_user_service_agrees_with_the_evaluation_summary():
     assert (table.scheduled_slots > 0).all() and table.closest_m.lt(35).all()
 
 
-@pytest.mark.parametrize("name", ["user_service", "reward_terms", "jam_separation", "noisy_return"])
+@pytest.mark.parametrize("name", ["user_service", "reward_terms", "jam_separation", "noisy_return", "accel_penalty"])
 def test_diagnostics_refuse_a_folder_without_an_episode_in_one_line(name, tmp_path, capsys):
     assert _example(name).main([str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
@@ -157,3 +157,55 @@ def test_noisy_return_is_seeded_and_the_noise_changes_the_flight():
     assert (a.sigma == 0.1).all()
     summary = json.loads((RUN7_S2 / "eval" / "summary.json").read_text())
     assert a.fst_mbit.iloc[0] != pytest.approx(summary["fst_mbit"], rel=1e-3)
+
+
+def test_a_violating_speed_command_costs_only_kappa_a(tiny_config):
+    """accel_penalty.py's premise, C7 under eqn:2: from rest, commanding 20 m/s (wanted 20 m/s^2 > a_max 5)
+    moves D1 exactly as commanding 5 m/s does; the next observation and every other agent's reward are the
+    same, and D1's reward is lower by kappa_A = 5."""
+    env = SecureUavEnv(tiny_config, build_scenario(tiny_config))
+    out = []
+    for v_cmd in (20.0, 5.0):
+        env.reset()
+        speed = np.array([v_cmd, 3.0, 2.0])
+        out.append(env.step(speed, np.array([0.5, 1.0, -2.0]), np.array([0.5, 0.5, 0.1])))
+    (obs_v, rec_v), (obs_a, rec_a) = out
+    np.testing.assert_array_equal(obs_v, obs_a)
+    assert rec_v.accel_violation.tolist() == [True, False, False] and not rec_a.accel_violation.any()
+    np.testing.assert_allclose(rec_a.reward - rec_v.reward, [5.0, 0.0, 0.0])
+
+
+def test_speed_band_by_hand(tiny_config):
+    """At 10 m/s the slot can reach 5-15 m/s (a_min = -5, a_max = 5, delta_t = 1): 16 and 3 m/s break C7,
+    14 and 6 do not; the allowed command is the nearest one just inside the band."""
+    env = SecureUavEnv(tiny_config, build_scenario(tiny_config))
+    ap = _example("accel_penalty")
+    violation, too_fast, allowed = ap.speed_band(env, np.full(5, 10.0), np.array([16.0, 14.0, 3.0, 6.0, 0.0]))
+    assert violation.tolist() == [True, False, True, False, True]
+    assert too_fast.tolist() == [True, False, False, False, False]
+    np.testing.assert_allclose(allowed, [15.0, 14.0, 5.0, 6.0, 5.0], atol=2e-3)
+
+
+def test_accel_penalty_reads_the_critics_directly(tiny_run):
+    """On the tiny run's checkpoint: the table's Q differences are those of critic i with only agent i's
+    speed command moved into the band (each agent's critic called on the whole joint action), and the
+    true difference is |kappa_A| x reward_scale = 5 x 0.01."""
+    ap = _example("accel_penalty")
+    table = ap.critic_at_the_speed_edge(str(tiny_run), transitions=200).set_index("agent")
+    env, agent, buffer, _ = ap.load_trained(str(tiny_run))
+    batch = buffer.latest(200)
+    v_max = env.s.v_max
+    with torch.no_grad():
+        act = agent.actor(batch.obs.transpose(0, 1)).transpose(0, 1)
+        speed, v_cmd = batch.obs[..., -2].numpy() * v_max, (act[..., 0].numpy() + 1) * v_max / 2
+        violation, _, allowed = ap.speed_band(env, speed, v_cmd)
+        for i, name in enumerate(env.agents):
+            rows = violation[:, i] & (batch.active[:, i].numpy() > 0)
+            moved = act.clone()
+            moved[:, i, 0] = torch.from_numpy(2 * allowed[:, i] / v_max - 1)
+            dq = (agent.critic(batch.obs, moved)[i] - agent.critic(batch.obs, act)[i]).numpy()[rows]
+            assert table.violating[name] == pytest.approx(rows.sum() / (batch.active[:, i] > 0).sum().item())
+            if rows.any():
+                assert table.dq_median[name] == pytest.approx(np.median(dq), abs=1e-5)
+                assert table.ranks_allowed_higher[name] == pytest.approx((dq > 0).mean())
+    assert table.violating.gt(0).any() and (table.dq_true == 0.05).all()

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Mapping
 
 from ..env.core import SecureUavEnv
+from ..learner import MADDPG, ReplayBuffer
 from ..learner.diagnostics import CriticFit, critic_fit
 from ..markdown import table_head, table_row
 from ..runfiles.folder import RunFiles, load_run_config, load_run_scenario
@@ -14,14 +15,20 @@ from .checkpoint import load_checkpoint, load_learner_state
 from .train import make_learner
 
 
-def run_critic_fit(run_dir: str | Path) -> tuple[int, dict[str, CriticFit]]:
-    """(episode of the checkpoint, each agent's :class:`CriticFit` over the checkpoint's whole buffer)."""
+def load_trained(run_dir: str | Path) -> tuple[SecureUavEnv, MADDPG, ReplayBuffer, int]:
+    """A run's environment and the learner and replay buffer of its ``checkpoint.pt``, with the checkpoint's
+    episode (its critics and buffer: what ``policy.pt`` lacks)."""
     files = RunFiles(Path(run_dir))
     state = load_checkpoint(files.checkpoint)
     cfg = load_run_config(run_dir)
     env = SecureUavEnv(cfg, load_run_scenario(run_dir, cfg))
     agent, buffer = make_learner(cfg, env)
-    episode = load_learner_state(state, files.checkpoint, agent, buffer)
+    return env, agent, buffer, load_learner_state(state, files.checkpoint, agent, buffer)
+
+
+def run_critic_fit(run_dir: str | Path) -> tuple[int, dict[str, CriticFit]]:
+    """(episode of the checkpoint, each agent's :class:`CriticFit` over the checkpoint's whole buffer)."""
+    env, agent, buffer, episode = load_trained(run_dir)
     return episode, dict(zip(env.agents, critic_fit(agent, buffer.latest(len(buffer)))))
 
 
