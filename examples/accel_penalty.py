@@ -35,6 +35,7 @@ import pandas as pd
 import torch
 
 from uavsec.env.core import SecureUavEnv
+from uavsec.learner import MADDPG, Batch
 from uavsec.model.kinematics import kinematic_step
 from uavsec.stages.critic_fit import load_trained
 
@@ -55,32 +56,38 @@ def speed_band(env: SecureUavEnv, speed: np.ndarray, v_cmd: np.ndarray) -> tuple
     return violation.reshape(speed.shape), v_cmd > high, np.clip(v_cmd, low, high)
 
 
+def probe_speed_edge(env: SecureUavEnv, agent: MADDPG, batch: Batch) -> dict[str, np.ndarray]:
+    """Per agent and state, shapes (A, B): the actors' noiseless speed commands, whether they break C7
+    (:func:`speed_band`), the critics' Q there, and Q and its slope along the speed action with the agent's
+    own command moved into the band (the others' held)."""
+    v_max = env.s.v_max
+    with torch.no_grad():
+        act = agent.actor(batch.obs.transpose(0, 1)).transpose(0, 1)             # (B, A, 3)
+        q = agent.critic(batch.obs, act).numpy()
+    speed = batch.obs[..., -2].numpy().T * v_max                                  # observe(): speed / v_max
+    v_cmd = np.clip((act[..., 0].numpy().T + 1.0) * v_max / 2.0, 0.0, v_max)     # eqn:4.26
+    violation, too_fast, allowed = speed_band(env, speed, v_cmd)
+    own = act.transpose(0, 1).clone()                                            # (A, B, 3)
+    own[..., 0] = torch.from_numpy(2.0 * allowed / v_max - 1.0).to(own.dtype)
+    own.requires_grad_(True)
+    q_allowed = agent.critic.forward_own(batch.obs, act, own)                      # Q_i with a_i allowed
+    slope = torch.autograd.grad(q_allowed.sum(), own)[0][..., 0].numpy()
+    return {"v_cmd": v_cmd, "violation": violation, "too_fast": too_fast, "allowed": allowed, "q": q,
+            "dq": q_allowed.detach().numpy() - q, "slope": slope}
+
+
 def critic_at_the_speed_edge(run_dir: str, transitions: int = TRANSITIONS) -> pd.DataFrame:
     """One row per agent, the columns of the module docstring."""
     env, agent, buffer, episode = load_trained(run_dir)
     batch = buffer.latest(min(transitions, len(buffer)))
-    rw, v_max = env.rewards, env.s.v_max
-    with torch.no_grad():
-        act = agent.actor(batch.obs.transpose(0, 1)).transpose(0, 1)             # (B, A, 3), noiseless
-    speed = batch.obs[..., -2].numpy() * v_max                                    # observe(): speed / v_max
-    v_cmd = np.clip((act[..., 0].numpy() + 1.0) * v_max / 2.0, 0.0, v_max)       # eqn:4.26
-    violation, too_fast, allowed = speed_band(env, speed, v_cmd)
-    own = act.transpose(0, 1).clone()                                            # (A, B, 3)
-    own[..., 0] = torch.from_numpy(2.0 * allowed.T / v_max - 1.0).to(own.dtype)
-    own.requires_grad_(True)
-    q_allowed = agent.critic.forward_own(batch.obs, act, own)                      # Q_i with a_i allowed
-    slope = torch.autograd.grad(q_allowed.sum(), own)[0][..., 0].numpy()           # (A, B)
-    with torch.no_grad():
-        q = agent.critic(batch.obs, act).numpy()
-    dq = q_allowed.detach().numpy() - q
+    p = probe_speed_edge(env, agent, batch)
     flying = batch.active.numpy().T > 0                                            # (A, B)
-    agent_of = np.broadcast_to(np.arange(env.num_agents)[:, None], flying.shape)
-    v = violation.T & flying
-    up = too_fast.T[v]
+    v = p["violation"] & flying
+    up, slope, dq = p["too_fast"][v], p["slope"][v], p["dq"][v]
     broken = pd.DataFrame({
-        "agent": agent_of[v], "too_fast": up, "ranks_allowed_higher": dq[v] > 0, "dq_median": dq[v],
-        "edge_slope": np.abs(slope[v]), "slope_outward": np.where(up, slope[v] > 0, slope[v] < 0),
-        "excess": np.abs(v_cmd.T - allowed.T)[v] * 2.0 / v_max})
+        "agent": np.nonzero(v)[0], "too_fast": up, "ranks_allowed_higher": dq > 0, "dq_median": dq,
+        "edge_slope": np.abs(slope), "slope_outward": np.where(up, slope > 0, slope < 0),
+        "excess": np.abs(p["v_cmd"] - p["allowed"])[v] * 2.0 / env.s.v_max})
     per_agent = broken.groupby("agent").agg(
         too_fast=("too_fast", "mean"), ranks_allowed_higher=("ranks_allowed_higher", "mean"),
         dq_median=("dq_median", "median"), edge_slope=("edge_slope", "median"),
@@ -89,8 +96,8 @@ def critic_at_the_speed_edge(run_dir: str, transitions: int = TRANSITIONS) -> pd
     out = pd.DataFrame({"agent": env.agents, "episode": episode, "states": states,
                         "violating": v.sum(1) / np.maximum(states, 1)})
     out = out.join(per_agent.reindex(range(env.num_agents)))
-    out.insert(out.columns.get_loc("dq_median") + 1, "dq_true", -rw.kappa_a * rw.reward_scale)
-    out["q_scale"] = [float(np.abs(q[i, flying[i]]).mean()) for i in range(env.num_agents)]
+    out.insert(out.columns.get_loc("dq_median") + 1, "dq_true", -env.rewards.kappa_a * env.rewards.reward_scale)
+    out["q_scale"] = [float(np.abs(p["q"][i, flying[i]]).mean()) for i in range(env.num_agents)]
     return out
 
 
