@@ -60,11 +60,10 @@ def command(runs_dir: str, run_items: tuple[str, ...], scheme: str, out_file: st
 
 
 def _critic_fit_table(runs: list, scheme: str) -> str:
-    from uavsec.stages.critic_fit import critic_fit_table, run_critic_fit
+    from uavsec.stages.critic_fit import NO_CHECKPOINT_HINT, critic_fit_table, run_critic_fit
 
     if not runs:
-        raise UavsecError(f"--critic-fit: no {scheme} run here has a checkpoint.pt (committed data keeps only "
-                          "policy.pt; a run or sweep folder that trained has one)")
+        raise UavsecError(f"--critic-fit: no {scheme} run here has a checkpoint.pt ({NO_CHECKPOINT_HINT})")
     from tqdm.auto import tqdm
 
     fits = {}
