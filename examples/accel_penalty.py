@@ -20,7 +20,8 @@ agent's violating commands it reports:
 - ``excess``: the median distance of the command beyond the edge, in units of lambda_v;
 - ``q_scale``: the mean |Q|, the scale against which the fixed penalty is read.
 
-    .venv/bin/python examples/accel_penalty.py /work/bg/run7/sctpd-s0 /work/bg/run6/sctpd-s0
+    .venv/bin/python examples/accel_penalty.py runs/sctpd            # a run trained here
+    .venv/bin/python examples/accel_penalty.py RUN7/sctpd-s0 RUN6/sctpd-s0 --transitions 5000
 
 A folder without a checkpoint is one ``error:`` line and exit code 2.
 """
@@ -38,6 +39,7 @@ from uavsec.env.core import SecureUavEnv
 from uavsec.learner import MADDPG, Batch
 from uavsec.model.kinematics import kinematic_step
 from uavsec.stages.critic_fit import load_trained
+from uavsec.stages.demonstrations import actions_from_commands
 
 from _cli import print_tables  # examples/_cli.py: the scripts' shared output and error line
 
@@ -47,33 +49,34 @@ INSIDE = 1e-3   # m/s: the allowed command sits this far inside the band, clear 
 
 def speed_band(env: SecureUavEnv, speed: np.ndarray, v_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(violation, too_fast, the nearest allowed command) of speed commands ``v_cmd`` at speeds ``speed``,
-    any equal shapes: the violation as the physics flags it (:func:`kinematic_step`, C7)."""
+    any equal shapes, as the physics judges them (:func:`kinematic_step`, C7): a violating command's nearest
+    allowed one is the speed the UAV reaches, moved ``INSIDE`` towards the command's own side of the band."""
     s, flat = env.s, speed.reshape(-1)
-    _, _, violation = kinematic_step(np.zeros((flat.size, 2)), flat, v_cmd.reshape(-1), np.zeros(flat.size),
-                                     s.slot_s, s.a_min, s.a_max, s.v_max)
-    low = np.clip(speed + s.a_min * s.slot_s, 0.0, s.v_max) + INSIDE
-    high = np.clip(speed + s.a_max * s.slot_s, 0.0, s.v_max) - INSIDE
-    return violation.reshape(speed.shape), v_cmd > high, np.clip(v_cmd, low, high)
+    _, reached, violation = kinematic_step(np.zeros((flat.size, 2)), flat, v_cmd.reshape(-1), np.zeros(flat.size),
+                                           s.slot_s, s.a_min, s.a_max, s.v_max)
+    reached, violation = reached.reshape(speed.shape), violation.reshape(speed.shape)
+    too_fast = violation & (v_cmd > reached)
+    return violation, too_fast, np.where(violation, reached + np.where(too_fast, -INSIDE, INSIDE), v_cmd)
 
 
 def probe_speed_edge(env: SecureUavEnv, agent: MADDPG, batch: Batch) -> dict[str, np.ndarray]:
     """Per agent and state, shapes (A, B): the actors' noiseless speed commands, whether they break C7
     (:func:`speed_band`), the critics' Q there, and Q and its slope along the speed action with the agent's
     own command moved into the band (the others' held)."""
-    v_max = env.s.v_max
     with torch.no_grad():
         act = agent.actor(batch.obs.transpose(0, 1)).transpose(0, 1)             # (B, A, 3)
         q = agent.critic(batch.obs, act).numpy()
-    speed = batch.obs[..., -2].numpy().T * v_max                                  # observe(): speed / v_max
-    v_cmd = np.clip((act[..., 0].numpy().T + 1.0) * v_max / 2.0, 0.0, v_max)     # eqn:4.26
-    violation, too_fast, allowed = speed_band(env, speed, v_cmd)
-    own = act.transpose(0, 1).clone()                                            # (A, B, 3)
-    own[..., 0] = torch.from_numpy(2.0 * allowed / v_max - 1.0).to(own.dtype)
-    own.requires_grad_(True)
+    speed = batch.obs[..., -2].numpy() * env.s.v_max                              # observe(): speed / v_max
+    commands = np.stack(env.commands_from_actions(act.numpy()), axis=-1)          # (B, A, 3), eqn:4.26
+    v_cmd = commands[..., 0].copy()
+    violation, too_fast, commands[..., 0] = speed_band(env, speed, v_cmd)
+    own = act.clone()
+    own[..., 0] = torch.from_numpy(actions_from_commands(env, commands)[..., 0]).to(own.dtype)
+    own = own.transpose(0, 1).requires_grad_(True)                               # (A, B, 3)
     q_allowed = agent.critic.forward_own(batch.obs, act, own)                      # Q_i with a_i allowed
     slope = torch.autograd.grad(q_allowed.sum(), own)[0][..., 0].numpy()
-    return {"v_cmd": v_cmd, "violation": violation, "too_fast": too_fast, "allowed": allowed, "q": q,
-            "dq": q_allowed.detach().numpy() - q, "slope": slope}
+    return {"v_cmd": v_cmd.T, "violation": violation.T, "too_fast": too_fast.T, "allowed": commands[..., 0].T,
+            "q": q, "dq": q_allowed.detach().numpy() - q, "slope": slope}
 
 
 def critic_at_the_speed_edge(run_dir: str, transitions: int = TRANSITIONS) -> pd.DataFrame:

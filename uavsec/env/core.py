@@ -153,11 +153,12 @@ class SecureUavEnv:
         return not self.active.any()
 
     def commands_from_actions(self, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """tanh outputs lambda in [-1, 1]^3 -> (speed, heading, power) (eqn:4.26, docs/model.md sec. 8)."""
+        """tanh outputs lambda in [-1, 1]^3 -> (speed, heading, power) (eqn:4.26, docs/model.md sec. 8), for
+        ``lam`` of shape (A, 3) or (..., A, 3)."""
         lam = np.clip(lam, -1.0, 1.0)
-        speed = (lam[:, 0] + 1.0) * self.s.v_max / 2.0
-        heading = lam[:, 1] * np.pi
-        power = (lam[:, 2] + 1.0) * self.p_max / 2.0
+        speed = (lam[..., 0] + 1.0) * self.s.v_max / 2.0
+        heading = lam[..., 1] * np.pi
+        power = (lam[..., 2] + 1.0) * self.p_max / 2.0
         return speed, heading, power
 
     def observe(self) -> np.ndarray:

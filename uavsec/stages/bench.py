@@ -68,10 +68,8 @@ def checkpoint_policy(run_dir: str | Path, env: SecureUavEnv, with_metrics: bool
     deterministic policy, and the episode they were saved after (and, ``with_metrics``, the checkpoint's
     metrics rows); the run itself is only read."""
     path = RunFiles(Path(run_dir)).checkpoint
-    if not path.exists():
-        raise InputFileError(f"{path}: missing; --checkpoint flies a training's last checkpoint (for the final "
-                             f"policy.pt, leave --checkpoint out)")
-    state = load_checkpoint(path)
+    state = load_checkpoint(path, "missing; --checkpoint flies a training's last checkpoint (for the final "
+                                  "policy.pt, leave --checkpoint out)")
     agent, _ = make_learner(env.cfg, env)
     agent.load_state_dict(state["agent"], where=str(path))
     actors = agent.policy()

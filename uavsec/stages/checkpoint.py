@@ -31,10 +31,11 @@ def save_checkpoint(files: RunFiles, cfg: Config, agent: MADDPG, buffer: ReplayB
         torch.save(state, tmp)
 
 
-def load_checkpoint(path: Path) -> dict:
-    """Load a checkpoint without executing code from it (``weights_only=True``)."""
+def load_checkpoint(path: Path, missing: str = "no checkpoint to resume from") -> dict:
+    """Load a checkpoint without executing code from it (``weights_only=True``); a missing file is
+    the one line ``PATH: {missing}``, in which the caller says what the file was needed for."""
     if not path.exists():
-        raise InputFileError(f"{path}: no checkpoint to resume from")
+        raise InputFileError(f"{path}: {missing}")
     state = safe_torch_load(path, "checkpoint")
     if not isinstance(state, dict) or state.get("format") != "uavsec-checkpoint":
         raise InputFileError(f"{path}: not a uavsec checkpoint")

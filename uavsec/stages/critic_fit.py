@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Mapping
 
 from ..env.core import SecureUavEnv
-from ..errors import InputFileError
 from ..learner import MADDPG, ReplayBuffer
 from ..learner.diagnostics import CriticFit, critic_fit
 from ..markdown import table_head, table_row
@@ -23,9 +22,7 @@ def load_trained(run_dir: str | Path) -> tuple[SecureUavEnv, MADDPG, ReplayBuffe
     """A run's environment and the learner and replay buffer of its ``checkpoint.pt``, with the checkpoint's
     episode (its critics and buffer: what ``policy.pt`` lacks)."""
     files = RunFiles(Path(run_dir))
-    if not files.checkpoint.exists():
-        raise InputFileError(f"{files.checkpoint}: not found ({NO_CHECKPOINT_HINT})")
-    state = load_checkpoint(files.checkpoint)
+    state = load_checkpoint(files.checkpoint, f"not found ({NO_CHECKPOINT_HINT})")
     cfg = load_run_config(run_dir)
     env = SecureUavEnv(cfg, load_run_scenario(run_dir, cfg))
     agent, buffer = make_learner(cfg, env)
